@@ -1,0 +1,1 @@
+"""Shared code of every service: keys, messages, codec, config, clock, liveliness."""

@@ -1,0 +1,142 @@
+"""Sim time vs wall time, and the lockstep tick barrier.
+
+The cell's clock is the simulator's: ``stamp_ns = tick * period_ns``.  In
+``realtime`` mode the sim paces ticks to the wall clock; in ``lockstep`` mode a
+tick ends only once every *member* of the scope has acknowledged it.
+
+Lockstep is hierarchical.  Scope ``sim`` has the device drivers as members;
+scope ``arm/right`` has the arm's commanders (an executor, a CLI client) as
+members, and so on.  A member
+
+1. declares a liveliness token ``keys.lockstep_member(cell, scope, name)``
+   (:class:`LockstepMember`), so the barrier knows it exists and forgets it
+   the moment it dies;
+2. for every tick it receives, sends its outputs for that tick and then a
+   :class:`~common.messages.TickAck` on ``keys.lockstep_ack(cell, scope, name)``
+   from the same session (Zenoh keeps one session's messages in order, so the
+   outputs arrive before the ack).
+
+The owner of the scope waits with :meth:`TickBarrier.wait` before it moves on.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import zenoh
+
+from common import codec, keys
+from common.messages import TickAck
+
+NS = 1_000_000_000
+
+
+def wall_ns() -> int:
+    return time.time_ns()
+
+
+def mono_ns() -> int:
+    return time.monotonic_ns()
+
+
+def s_to_ns(seconds: float) -> int:
+    return int(round(seconds * NS))
+
+
+def ns_to_s(ns: int) -> float:
+    return ns / NS
+
+
+class TickBarrier:
+    """Waits, tick by tick, for the acks of a dynamic set of members.
+
+    Args:
+        session: open Zenoh session.
+        cell: cell id.
+        scope: barrier scope, e.g. ``"sim"`` or ``keys.arm_scope("right")``.
+        timeout_s: wall seconds to wait for a tick before giving up on the
+            missing members (reported by :meth:`wait`).
+    """
+
+    def __init__(self, session: zenoh.Session, cell: str, scope: str, timeout_s: float = 2.0):
+        self.timeout_s = timeout_s
+        self._cv = threading.Condition()
+        self._members: set[str] = set()
+        self._acked: dict[str, int] = {}
+        member_key = keys.lockstep_member(cell, scope, "*")
+        # history=True: members that were alive before we subscribed count too.
+        self._live_sub = session.liveliness().declare_subscriber(member_key, self._on_token, history=True)
+        self._ack_sub = session.declare_subscriber(keys.lockstep_ack(cell, scope, "*"), self._on_ack)
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        name = keys.last_chunk(sample.key_expr)
+        with self._cv:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._members.add(name)
+            else:
+                self._members.discard(name)
+                self._acked.pop(name, None)
+            self._cv.notify_all()
+
+    def _on_ack(self, sample: zenoh.Sample) -> None:
+        try:
+            ack = codec.decode(sample.payload, TickAck)
+        except codec.CodecError:
+            return
+        with self._cv:
+            if ack.tick > self._acked.get(ack.member, -1):
+                self._acked[ack.member] = ack.tick
+            self._cv.notify_all()
+
+    @property
+    def members(self) -> set[str]:
+        with self._cv:
+            return set(self._members)
+
+    def _missing(self, tick: int) -> list[str]:
+        return sorted(m for m in self._members if self._acked.get(m, -1) < tick)
+
+    def wait(self, tick: int) -> list[str]:
+        """Block until every live member acked ``tick``; return the members that did not in time."""
+        deadline = time.monotonic() + self.timeout_s
+        with self._cv:
+            while True:
+                missing = self._missing(tick)
+                left = deadline - time.monotonic()
+                if not missing or left <= 0:
+                    return missing
+                self._cv.wait(left)
+
+    def wait_members(self, count: int, timeout_s: float) -> bool:
+        """Block until at least ``count`` members are registered."""
+        deadline = time.monotonic() + timeout_s
+        with self._cv:
+            while len(self._members) < count:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cv.wait(left)
+            return True
+
+    def close(self) -> None:
+        self._live_sub.undeclare()
+        self._ack_sub.undeclare()
+
+
+class LockstepMember:
+    """Membership of one scope's barrier: a liveliness token and an ack publisher."""
+
+    def __init__(self, session: zenoh.Session, cell: str, scope: str, name: str):
+        self.name = name
+        self._token = session.liveliness().declare_token(keys.lockstep_member(cell, scope, name))
+        self._pub = session.declare_publisher(keys.lockstep_ack(cell, scope, name),
+                                              encoding=codec.encoding(TickAck),
+                                              congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def ack(self, tick: int, stamp_ns: int) -> None:
+        self._pub.put(codec.encode(TickAck(stamp_ns=stamp_ns, tick=tick, member=self.name)))
+
+    def close(self) -> None:
+        self._pub.undeclare()
+        self._token.undeclare()

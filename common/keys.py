@@ -1,0 +1,157 @@
+"""The one module of Zenoh key expressions.
+
+Every key a service publishes, subscribes to or queries is built here; no other
+module writes a key string inline.  The space is rooted at ``mp/<cell>`` so that
+several cells share one router (``mp/cell0/...``, ``mp/cell1/...``).
+
+Layout (``{c}`` = cell id, ``{s}`` = arm side ``right`` | ``left``)::
+
+    mp/{c}/alive/{service}                 liveliness token of every service
+    mp/{c}/clock                           ClockTick, published by sim every control period
+    mp/{c}/hw/arm/{s}/state                ArmHwState   (sim -> arm driver)
+    mp/{c}/hw/arm/{s}/cmd                  ArmHwCommand (arm driver -> sim)
+    mp/{c}/hw/hand/{s}/state               HandHwState  (sim -> hand driver)
+    mp/{c}/hw/hand/{s}/cmd                 HandHwCommand (hand driver -> sim)
+    mp/{c}/sim/camera/{cam}/snapshot       queryable -> CameraSnapshot
+    mp/{c}/sim/camera/{cam}/stream         CameraSnapshot stream (optional)
+    mp/{c}/sim/reset                       queryable ResetRequest -> ResetReply
+    mp/{c}/sim/info                        queryable -> SimInfo
+    mp/{c}/sim/event                       SimEvent (lockstep timeouts, resets)
+    mp/{c}/truth/**                        ground truth, evaluation only
+    mp/{c}/arm/{s}/state                   ArmState (arm driver)
+    mp/{c}/arm/{s}/cmd/{kind}              TwistCommand | JointVelocityCommand | JointTrajectoryCommand
+    mp/{c}/arm/{s}/tare                    queryable -> TareReply
+    mp/{c}/arm/{s}/event                   DriverEvent
+    mp/{c}/hand/{s}/state                  HandState (hand driver)
+    mp/{c}/hand/{s}/cmd                    HandCommand
+    mp/{c}/hand/{s}/event                  DriverEvent
+    mp/{c}/lockstep/{scope}/member/{m}     liveliness: m takes part in scope's tick barrier
+    mp/{c}/lockstep/{scope}/ack/{m}        TickAck from member m
+"""
+
+from __future__ import annotations
+
+ROOT = "mp"
+SIDES = ("right", "left")
+ARM_COMMAND_KINDS = ("twist", "joint_velocity", "trajectory")
+#: Lockstep scope of the simulator itself: its members are the device drivers.
+SIM_SCOPE = "sim"
+
+
+def cell(c: str) -> str:
+    """Prefix of one cell's key space."""
+    return f"{ROOT}/{c}"
+
+
+def everything(c: str | None = None) -> str:
+    """Everything of a cell, or of every cell when ``c`` is None."""
+    return f"{ROOT}/{c}/**" if c else f"{ROOT}/**"
+
+
+def alive(c: str, service: str) -> str:
+    """Liveliness token of a service, e.g. ``mp/cell0/alive/arm-right``."""
+    return f"{cell(c)}/alive/{service}"
+
+
+def alive_all(c: str | None = None) -> str:
+    return f"{ROOT}/{c or '*'}/alive/*"
+
+
+def clock(c: str) -> str:
+    return f"{cell(c)}/clock"
+
+
+def hw_arm_state(c: str, side: str) -> str:
+    return f"{cell(c)}/hw/arm/{side}/state"
+
+
+def hw_arm_cmd(c: str, side: str) -> str:
+    return f"{cell(c)}/hw/arm/{side}/cmd"
+
+
+def hw_hand_state(c: str, side: str) -> str:
+    return f"{cell(c)}/hw/hand/{side}/state"
+
+
+def hw_hand_cmd(c: str, side: str) -> str:
+    return f"{cell(c)}/hw/hand/{side}/cmd"
+
+
+def camera_snapshot(c: str, cam: str) -> str:
+    return f"{cell(c)}/sim/camera/{cam}/snapshot"
+
+
+def camera_stream(c: str, cam: str) -> str:
+    return f"{cell(c)}/sim/camera/{cam}/stream"
+
+
+def sim_reset(c: str) -> str:
+    return f"{cell(c)}/sim/reset"
+
+
+def sim_info(c: str) -> str:
+    return f"{cell(c)}/sim/info"
+
+
+def sim_event(c: str) -> str:
+    return f"{cell(c)}/sim/event"
+
+
+TRUTH_PART = "truth"
+
+
+def truth(c: str, what: str = "**") -> str:
+    """Ground truth (object poses, cap states).  Evaluation code only."""
+    return f"{cell(c)}/{TRUTH_PART}/{what}"
+
+
+def arm_state(c: str, side: str) -> str:
+    return f"{cell(c)}/arm/{side}/state"
+
+
+def arm_cmd(c: str, side: str, kind: str) -> str:
+    if kind not in ARM_COMMAND_KINDS and kind != "*":
+        raise ValueError(f"arm command kind {kind!r} is not one of {ARM_COMMAND_KINDS}")
+    return f"{cell(c)}/arm/{side}/cmd/{kind}"
+
+
+def arm_tare(c: str, side: str) -> str:
+    return f"{cell(c)}/arm/{side}/tare"
+
+
+def arm_event(c: str, side: str) -> str:
+    return f"{cell(c)}/arm/{side}/event"
+
+
+def hand_state(c: str, side: str) -> str:
+    return f"{cell(c)}/hand/{side}/state"
+
+
+def hand_cmd(c: str, side: str) -> str:
+    return f"{cell(c)}/hand/{side}/cmd"
+
+
+def hand_event(c: str, side: str) -> str:
+    return f"{cell(c)}/hand/{side}/event"
+
+
+def arm_scope(side: str) -> str:
+    """Lockstep scope of an arm driver: its members are the arm's commanders."""
+    return f"arm/{side}"
+
+
+def hand_scope(side: str) -> str:
+    return f"hand/{side}"
+
+
+def lockstep_member(c: str, scope: str, member: str) -> str:
+    return f"{cell(c)}/lockstep/{scope}/member/{member}"
+
+
+def lockstep_ack(c: str, scope: str, member: str) -> str:
+    return f"{cell(c)}/lockstep/{scope}/ack/{member}"
+
+
+def last_chunk(key: str) -> str:
+    """Last ``/``-separated chunk of a key, e.g. a member name."""
+    return str(key).rsplit("/", 1)[-1]

@@ -1,0 +1,314 @@
+"""Typed, frozen message types of the bus.
+
+Conventions:
+    * ``stamp_ns``: integer nanoseconds of *simulation* time (``tick * period``)
+      for everything in the control loop; the sim's clock is the cell's clock.
+    * ``tick``: control-period index; the lockstep barrier is keyed on it.
+    * Poses are ``(x, y, z, qw, qx, qy, qz)`` in metres, in the robot base
+      frame (= the MuJoCo world frame of the cell) unless a field says otherwise.
+    * Wrenches are ``(fx, fy, fz, tx, ty, tz)`` in N and N m.
+    * Variable-length float arrays are tuples; images are raw bytes.
+"""
+
+from __future__ import annotations
+
+from common.codec import message
+
+Pose = tuple[float, float, float, float, float, float, float]
+Vec3 = tuple[float, float, float]
+Wrench = tuple[float, float, float, float, float, float]
+Floats = tuple[float, ...]
+
+
+# ------------------------------------------------------------------ clock
+
+
+@message("mp.ClockTick")
+class ClockTick:
+    """One control period of the cell's clock, published by sim before the states."""
+    stamp_ns: int
+    tick: int
+    period_ns: int
+    mode: str  # "realtime" | "lockstep"
+
+
+@message("mp.TickAck")
+class TickAck:
+    """A lockstep member is done with ``tick`` (its outputs for that tick are sent)."""
+    stamp_ns: int
+    tick: int
+    member: str
+
+
+# ------------------------------------------------------------------ hardware (sim <-> drivers)
+
+
+@message("mp.ArmHwState")
+class ArmHwState:
+    """Device-level arm state: joints and the raw wrist force-torque reading.
+
+    ``force``/``torque`` are the sensor's own frame readings, the force the hand
+    (and whatever it touches) exerts on the sensor, hand weight included.
+    """
+    stamp_ns: int
+    tick: int
+    side: str
+    q: Floats  # (7,) rad
+    qd: Floats  # (7,) rad/s
+    force: Vec3  # N, sensor frame
+    torque: Vec3  # N m, sensor frame
+
+
+@message("mp.ArmHwCommand")
+class ArmHwCommand:
+    """Device-level arm command: joint velocities, held until the next command."""
+    stamp_ns: int
+    tick: int
+    side: str
+    qd: Floats  # (7,) rad/s
+
+
+@message("mp.HandHwState")
+class HandHwState:
+    """Device-level hand state: joints and the tactile arrays.
+
+    ``taxels[p]`` is pad ``pad_names[p]``, row-major ``pad_shape[p]`` pressures.
+    """
+    stamp_ns: int
+    tick: int
+    side: str
+    joint_names: tuple[str, ...]
+    q: Floats  # (n,) rad
+    qd: Floats  # (n,) rad/s
+    effort: Floats  # (n,) N m, actuator force
+    pad_names: tuple[str, ...]
+    pad_shapes: tuple[tuple[int, int], ...]
+    taxels: tuple[Floats, ...]  # per pad, N per taxel
+
+
+@message("mp.HandHwCommand")
+class HandHwCommand:
+    """Device-level hand command: per-actuator position reference and effort limit."""
+    stamp_ns: int
+    tick: int
+    side: str
+    q_ref: Floats  # (n_act,) rad
+    effort_limit: Floats  # (n_act,) N m, 0 = model default
+
+
+# ------------------------------------------------------------------ sim services
+
+
+@message("mp.CameraSnapshot")
+class CameraSnapshot:
+    """One RGB-D frame with pinhole intrinsics and the camera pose.
+
+    ``rgb``: (height, width, 3) uint8 bytes; ``depth``: (height, width) float32
+    metres along the optical axis, 0 = no return.  ``pose``: optical frame in
+    the base frame (x right, y down, z forward, as OpenCV).
+    """
+    stamp_ns: int
+    camera: str
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    pose: Pose
+    rgb: bytes
+    depth: bytes
+    renderer: str  # "egl" | "osmesa" | "raycast"
+
+
+@message("mp.CameraRequest")
+class CameraRequest:
+    """Parameters of a snapshot query (all optional)."""
+    rgb: bool = True
+    depth: bool = True
+
+
+@message("mp.ResetRequest")
+class ResetRequest:
+    scenario: str
+    seed: int = 0
+
+
+@message("mp.ResetReply")
+class ResetReply:
+    ok: bool
+    error: str
+    stamp_ns: int
+    scenario: str
+    seed: int
+
+
+@message("mp.SimInfo")
+class SimInfo:
+    """Static facts about the running cell."""
+    cell: str
+    model: str
+    mode: str
+    physics_dt_ns: int
+    period_ns: int
+    arms: tuple[str, ...]
+    hands: tuple[str, ...]
+    cameras: tuple[str, ...]
+    scenario: str
+    seed: int
+
+
+@message("mp.SimEvent")
+class SimEvent:
+    """Something the sim reports: ``lockstep_timeout``, ``reset``, ``cap_free``, ..."""
+    stamp_ns: int
+    kind: str
+    message: str
+    members: tuple[str, ...] = ()
+
+
+@message("mp.ObjectTruth")
+class ObjectTruth:
+    name: str
+    pose: Pose
+
+
+@message("mp.CapTruth")
+class CapTruth:
+    name: str
+    angle_rad: float  # turned so far
+    turns_to_free: float
+    free: bool
+    rise_m: float
+
+
+@message("mp.TruthState")
+class TruthState:
+    """Ground truth, for evaluation only (``mp/<cell>/truth/...``)."""
+    stamp_ns: int
+    objects: tuple[ObjectTruth, ...]
+    caps: tuple[CapTruth, ...]
+
+
+# ------------------------------------------------------------------ arm driver
+
+
+@message("mp.ArmState")
+class ArmState:
+    """Arm driver state at the control rate.
+
+    ``wrench``: wrist wrench in the *hand* frame, the hand's own weight removed
+    and the tare subtracted: what the environment exerts on the hand.
+    """
+    stamp_ns: int
+    tick: int
+    side: str
+    q: Floats  # (7,) rad
+    qd: Floats  # (7,) rad/s
+    ee_pose: Pose  # hand frame in base frame
+    wrench: Wrench  # hand frame, N / N m
+    wrench_base: Wrench  # the same, expressed in the base frame
+    mode: str  # "idle" | "twist" | "joint_velocity" | "trajectory"
+    limited: bool  # a joint position or velocity limit clipped the last command
+
+
+@message("mp.TwistCommand")
+class TwistCommand:
+    """Cartesian velocity of the hand frame: (vx, vy, vz, wx, wy, wz), m/s and rad/s."""
+    stamp_ns: int
+    tick: int
+    twist: Wrench
+    frame: str = "base"  # "base" | "hand"
+    source: str = ""
+
+
+@message("mp.JointVelocityCommand")
+class JointVelocityCommand:
+    stamp_ns: int
+    tick: int
+    qd: Floats  # (7,) rad/s
+    source: str = ""
+
+
+@message("mp.JointTrajectoryCommand")
+class JointTrajectoryCommand:
+    """Waypoints in joint space, timed by Ruckig under the given limits (0 = driver's)."""
+    stamp_ns: int
+    tick: int
+    waypoints: tuple[Floats, ...]  # (k, 7) rad
+    max_velocity: Floats = ()  # (7,) rad/s
+    max_acceleration: Floats = ()  # (7,) rad/s^2
+    max_jerk: Floats = ()  # (7,) rad/s^3
+    source: str = ""
+
+
+@message("mp.TareRequest")
+class TareRequest:
+    """Take the current wrench as the new zero (e.g. with an object held)."""
+    reset: bool = False  # True: forget the tare, back to the bare-hand model
+
+
+@message("mp.TareReply")
+class TareReply:
+    ok: bool
+    offset: Wrench
+
+
+@message("mp.DriverEvent")
+class DriverEvent:
+    """Something a driver reports: ``watchdog``, ``refused``, ``limit``, ``trajectory_done``."""
+    stamp_ns: int
+    source: str
+    kind: str
+    message: str
+
+
+# ------------------------------------------------------------------ hand driver
+
+
+@message("mp.FingerState")
+class FingerState:
+    name: str
+    blocked: bool  # the finger cannot close further (contact or limit)
+    in_contact: bool
+    force_n: float  # total normal force on the fingertip pad
+    centroid: Vec3  # contact centroid in the hand frame (m); zeros if no contact
+    taxels: Floats  # row-major pressures of the pad
+    shape: tuple[int, int]
+
+
+@message("mp.HandState")
+class HandState:
+    stamp_ns: int
+    tick: int
+    side: str
+    kind: str  # "barrett" | "sdh2" | "parallel"
+    joint_names: tuple[str, ...]
+    q: Floats
+    aperture: float  # 0 closed .. 1 open
+    preshape: str
+    fingers: tuple[FingerState, ...]
+    mode: str
+
+
+@message("mp.HandCommand")
+class HandCommand:
+    """One hand command.
+
+    ``mode``:
+        * ``preshape``: go to ``preshape`` (cylindrical, spherical, hook, pinch) at ``aperture``.
+        * ``aperture``: keep the preshape, set the opening 0..1.
+        * ``position``: ``targets`` finger closing positions 0..1, one per finger.
+        * ``velocity``: ``targets`` finger closing velocities in 1/s.
+        * ``close``: close every finger until it touches (``force_n`` per fingertip, N).
+        * ``force``: keep closing until each fingertip presses ``force_n``.
+        * ``stop``: hold where it is.
+    """
+    stamp_ns: int
+    tick: int
+    mode: str
+    preshape: str = ""
+    aperture: float = 1.0
+    targets: Floats = ()
+    force_n: float = 0.0
+    source: str = ""

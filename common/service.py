@@ -1,0 +1,111 @@
+"""What every service's ``main()`` shares: signals, liveliness, typed pub/sub.
+
+A service looks like zenoh-python's ``examples/z_sub.py``::
+
+    def main(argv=None):
+        args = parser().parse_args(argv)
+        log = common.log.setup(NAME, args.log_level)
+        stop = stop_event()
+        with zenoh.open(config_from_args(args)) as session, alive(session, args.cell, NAME):
+            bus = Bus(session)
+            ...
+            while not stop.is_set(): ...
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Callable, Iterator
+from typing import Any, TypeVar
+
+import zenoh
+
+from common import codec, keys
+
+T = TypeVar("T")
+
+
+def stop_event() -> threading.Event:
+    """An event set by SIGINT or SIGTERM, so loops end and files close whole."""
+    ev = threading.Event()
+
+    def handler(signum, frame):  # noqa: ARG001
+        ev.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return ev
+
+
+@contextlib.contextmanager
+def alive(session: zenoh.Session, cell: str, service: str) -> Iterator[zenoh.LivelinessToken]:
+    """Declare the service's liveliness token ``mp/<cell>/alive/<service>`` for the block."""
+    token = session.liveliness().declare_token(keys.alive(cell, service))
+    try:
+        yield token
+    finally:
+        token.undeclare()
+
+
+class Bus:
+    """Typed publishing and subscribing over one session (one codec, cached publishers)."""
+
+    def __init__(self, session: zenoh.Session):
+        self.session = session
+        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._lock = threading.Lock()
+
+    def publisher(self, key: str, cls: type, reliable: bool = True) -> zenoh.Publisher:
+        with self._lock:
+            pub = self._pubs.get(key)
+            if pub is None:
+                cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
+                pub = self.session.declare_publisher(key, encoding=codec.encoding(cls), congestion_control=cc)
+                self._pubs[key] = pub
+            return pub
+
+    def put(self, key: str, msg: Any) -> None:
+        self.publisher(key, type(msg)).put(codec.encode(msg))
+
+    def subscribe(self, key: str, cls: type[T], callback: Callable[[T, str], None],
+                  on_error: Callable[[str, Exception], None] | None = None) -> zenoh.Subscriber:
+        """Subscribe with decoding; a payload that does not decode goes to ``on_error`` (key, error)."""
+
+        def cb(sample: zenoh.Sample) -> None:
+            try:
+                msg = codec.decode(sample.payload, cls)
+            except codec.CodecError as e:
+                if on_error:
+                    on_error(str(sample.key_expr), e)
+                return
+            callback(msg, str(sample.key_expr))
+
+        return self.session.declare_subscriber(key, cb)
+
+    def query(self, key: str, request: Any | None, reply_cls: type[T], timeout_s: float = 5.0) -> T:
+        """One query, the first good reply decoded; raises TimeoutError or codec.CodecError."""
+        payload = codec.encode(request) if request is not None else None
+        replies = self.session.get(key, payload=payload, timeout=timeout_s)
+        for reply in replies:
+            if reply.ok is not None:
+                return codec.decode(reply.ok.payload, reply_cls)
+            err = reply.err.payload.to_string() if reply.err is not None else "unknown error"
+            raise RuntimeError(f"query {key}: {err}")
+        raise TimeoutError(f"query {key}: no reply within {timeout_s} s (is the service up?)")
+
+    def close(self) -> None:
+        with self._lock:
+            for pub in self._pubs.values():
+                pub.undeclare()
+            self._pubs.clear()
+
+
+def reply(query: zenoh.Query, msg: Any) -> None:
+    """Answer a query with a typed message on the query's own key."""
+    query.reply(query.key_expr, codec.encode(msg), encoding=codec.encoding(type(msg)))
+
+
+def reply_error(query: zenoh.Query, text: str) -> None:
+    query.reply_err(text)
