@@ -135,7 +135,8 @@ def _from_json(tp: Any, value: Any, where: str) -> Any:
             return tuple(_from_json(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
         if len(args) != len(value):
             raise CodecError(f"{where}: expected {len(args)} items, got {len(value)}")
-        return tuple(_from_json(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+        pairs = enumerate(zip(args, value, strict=True))
+        return tuple(_from_json(a, v, f"{where}[{i}]") for i, (a, v) in pairs)
     if origin is dict:
         if not isinstance(value, dict):
             raise CodecError(f"{where}: expected an object")

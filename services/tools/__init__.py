@@ -1,0 +1,1 @@
+"""Command-line clients of the cell (guarded move, demo): bus clients, not services."""

@@ -1,0 +1,110 @@
+"""common/: codec round trips for every message type, schemas, keys, config, the lockstep barrier."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+import time
+import types
+import typing
+
+import jsonschema
+import pytest
+import zenoh
+
+from common import codec, keys
+from common import messages as m  # noqa: F401  (registers the types)
+from common.clock import LockstepMember, TickBarrier
+from common.config import zenoh_config
+from tests.zenoh_helpers import peer
+
+
+def sample_value(tp, i: int = 0):
+    """A non-trivial value of a field type, for round trips."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        return sample_value(next(a for a in typing.get_args(tp) if a is not type(None)), i)
+    if dataclasses.is_dataclass(tp):
+        hints = typing.get_type_hints(tp)
+        fields = dataclasses.fields(tp)
+        return tp(**{f.name: sample_value(hints[f.name], i + k) for k, f in enumerate(fields)})
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(sample_value(args[0], i + k) for k in range(3))
+        return tuple(sample_value(a, i + k) for k, a in enumerate(args))
+    values = {float: 0.1 + i / 7, int: 10**12 + i, bool: i % 2 == 0, str: f"s{i}",
+              bytes: bytes([i % 256, 0, 255])}
+    return values[tp]
+
+
+ALL_TYPES = sorted(codec.REGISTRY.items())
+
+
+@pytest.mark.parametrize("name,cls", ALL_TYPES, ids=[n for n, _ in ALL_TYPES])
+def test_round_trip_and_schema(name, cls):
+    msg = sample_value(cls)
+    data = codec.encode(msg)
+    assert codec.decode(data, cls) == msg
+    import json
+
+    jsonschema.validate(json.loads(data), codec.json_schema(cls))
+    assert str(codec.encoding(cls)).endswith(name)
+    assert codec.type_from_encoding(codec.encoding(cls)) is cls
+
+
+def test_nan_is_refused_both_ways():
+    with pytest.raises(codec.CodecError, match="NaN"):
+        codec.encode(m.ArmHwCommand(stamp_ns=0, tick=0, side="right", qd=(math.nan,) * 7))
+    bad = b'{"stamp_ns":0,"tick":0,"side":"right","qd":[NaN,0,0,0,0,0,0]}'
+    with pytest.raises(codec.CodecError, match=r"qd\[0\]"):
+        codec.decode(bad, m.ArmHwCommand)
+
+
+def test_decode_errors_name_the_field():
+    with pytest.raises(codec.CodecError, match="missing field 'qd'"):
+        codec.decode(b'{"stamp_ns":0,"tick":0,"side":"right"}', m.ArmHwCommand)
+    with pytest.raises(codec.CodecError, match="unknown field"):
+        codec.decode(b'{"stamp_ns":0,"tick":0,"side":"r","qd":[],"extra":1}', m.ArmHwCommand)
+    with pytest.raises(codec.CodecError, match="tick: expected an integer"):
+        codec.decode(b'{"stamp_ns":0,"tick":"x","side":"r","qd":[]}', m.ArmHwCommand)
+    with pytest.raises(codec.CodecError, match="not JSON"):
+        codec.decode(b"\xff{", m.ArmHwCommand)
+
+
+def test_keys_are_scoped_by_cell():
+    assert keys.arm_state("c1", "right") == "mp/c1/arm/right/state"
+    assert keys.truth("c1", "state").startswith("mp/c1/truth/")
+    assert zenoh.KeyExpr(keys.everything("c1")).intersects(zenoh.KeyExpr(keys.hw_arm_cmd("c1", "left")))
+    assert not zenoh.KeyExpr(keys.everything("c1")).intersects(zenoh.KeyExpr(keys.hw_arm_cmd("c2", "left")))
+    with pytest.raises(ValueError, match="arm command kind"):
+        keys.arm_cmd("c1", "right", "torque")
+
+
+def test_config_rejects_unknown_mode():
+    with pytest.raises(ValueError, match="zenoh mode 'server'"):
+        zenoh_config("server")
+
+
+def test_barrier_waits_for_members_and_forgets_dead_ones(router_endpoint):
+    with peer(router_endpoint) as owner_s, peer(router_endpoint) as member_s:
+        barrier = TickBarrier(owner_s, "t", "sim", timeout_s=0.5)
+        member = LockstepMember(member_s, "t", "sim", "drv")
+        assert barrier.wait_members(1, 5.0)
+        # Not acked: wait() times out and names the member.
+        assert barrier.wait(1) == ["drv"]
+        # Acked from another thread while we wait.
+        threading.Timer(0.1, member.ack, args=(2, 0)).start()
+        barrier.timeout_s = 5.0
+        t0 = time.monotonic()
+        assert barrier.wait(2) == []
+        assert time.monotonic() - t0 < 5.0
+        # A dead member no longer holds the barrier.
+        member.close()
+        deadline = time.monotonic() + 5
+        while barrier.members and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert barrier.members == set()
+        assert barrier.wait(3) == []
+        barrier.close()
