@@ -1,0 +1,108 @@
+"""The cell end to end over real Zenoh: sim + arm driver + the guarded-move client, in separate processes.
+
+What the issue asks the cell to show: the right hand moves down until the wrist
+force passes 2 N over the table, stops within 3 mm of first contact with a peak
+force under twice the threshold, in both clock modes; and lockstep runs are
+deterministic (same seed, same commands -> the same wrench trace, bit for bit).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+
+import numpy as np
+import pytest
+
+from common import keys
+from common.messages import ArmState
+from common.service import Bus
+from tests.zenoh_helpers import ROOT, wait_alive
+
+THRESHOLD_N = 2.0
+STOP_TOL_M = 3e-3  # the stop must come within 3 mm of first contact
+FIRST_CONTACT_N = 0.3  # |F| above the noise floor after the tare
+CELL = "gm"
+
+
+class ArmTrace:
+    """Records ArmState of one arm, by tick."""
+
+    def __init__(self, session, cell: str, side: str):
+        self.lock = threading.Lock()
+        self.states: dict[int, ArmState] = {}
+        self.sub = Bus(session).subscribe(keys.arm_state(cell, side), ArmState, self._on)
+
+    def _on(self, st: ArmState, _key: str) -> None:
+        with self.lock:
+            self.states[st.tick] = st
+
+    def ordered(self) -> list[ArmState]:
+        with self.lock:
+            return [self.states[t] for t in sorted(self.states)]
+
+
+def start_cell(spawn, clock: str, seed: int = 0):
+    sim = spawn("services.sim", ["--clock", clock, "--scenario", "empty", "--seed", str(seed),
+                                 "--wait-members", "1"], cell=CELL)
+    arm = spawn("services.arm", ["--side", "right", "--clock", clock], cell=CELL)
+    return sim, arm
+
+
+def guarded_move(endpoint: str, *extra: str) -> dict:
+    env = {**os.environ, "MP_CONNECT": endpoint, "MP_CELL": CELL}
+    out = subprocess.run([sys.executable, "-m", "common.cli", "guarded-move", "--arm", "right",
+                          "--direction", "0,0,-1", "--speed", "0.005", "--force", str(THRESHOLD_N),
+                          "--timeout", "240", "--json", *extra],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert out.stdout.strip(), f"no result; stderr:\n{out.stderr}"
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def check_stop(result: dict, trace: list[ArmState]) -> None:
+    assert result["event"] == "contact", result
+    assert result["contact_position"] is not None
+    moving = [i for i, s in enumerate(trace) if np.linalg.norm(s.qd) > 1e-4]
+    assert moving, "the arm never moved"
+    during = trace[moving[0]:]  # from the first commanded motion (after the tare)
+    forces = np.array([np.linalg.norm(s.wrench_base[:3]) for s in during])
+    first = during[int(np.argmax(forces > FIRST_CONTACT_N))]
+    stop = np.array(result["stop_position"])
+    assert np.linalg.norm(stop - np.array(first.ee_pose[:3])) < STOP_TOL_M
+    assert forces.max() < 2 * THRESHOLD_N, f"peak force {forces.max():.2f} N"
+    # it went down to meet the table
+    assert result["contact_position"][2] < result["start_position"][2] - 0.01
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_guarded_move_stops_on_the_table(clock, spawn, router_endpoint, session):
+    sim, arm = start_cell(spawn, clock)
+    assert wait_alive(session, keys.alive(CELL, "arm-right"), 60), arm.log()
+    trace = ArmTrace(session, CELL, "right")
+    result = guarded_move(router_endpoint)
+    check_stop(result, trace.ordered())
+    assert sim.stop() == 0 and arm.stop() == 0, sim.log() + arm.log()
+
+
+@pytest.mark.slow
+def test_lockstep_is_deterministic(spawn, router_endpoint, session):
+    """Two lockstep runs with one seed give the same wrench trace, bit for bit."""
+    traces = []
+    for _run in range(2):
+        sim, arm = start_cell(spawn, "lockstep", seed=7)
+        assert wait_alive(session, keys.alive(CELL, "arm-right"), 60), arm.log()
+        rec = ArmTrace(session, CELL, "right")
+        result = guarded_move(router_endpoint, "--no-tare")
+        assert result["event"] == "contact"
+        rec.sub.undeclare()
+        arm.stop()
+        sim.stop()
+        traces.append({s.tick: (s.wrench, s.q) for s in rec.ordered()})
+    common_ticks = sorted(set(traces[0]) & set(traces[1]))
+    assert len(common_ticks) > 1000
+    # compare from the first tick the move commanded to the end of the shorter run
+    assert [traces[0][t] for t in common_ticks] == [traces[1][t] for t in common_ticks]
