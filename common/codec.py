@@ -14,6 +14,7 @@ travels on the bus silently (``allow_nan=False``).
 from __future__ import annotations
 
 import base64
+import binascii
 import dataclasses
 import json
 import math
@@ -163,7 +164,10 @@ def _from_json(tp: Any, value: Any, where: str) -> Any:
     if tp is bytes:
         if not isinstance(value, str):
             raise CodecError(f"{where}: expected base64 text")
-        return base64.b64decode(value)
+        try:
+            return base64.b64decode(value, validate=True)
+        except (binascii.Error, ValueError) as e:
+            raise CodecError(f"{where}: not base64: {e}") from e
     if tp is Any:
         return value
     raise CodecError(f"{where}: unsupported field type {tp!r}")

@@ -69,6 +69,9 @@ def test_decode_errors_name_the_field():
         codec.decode(b'{"stamp_ns":0,"tick":0,"side":"r","qd":[],"extra":1}', m.ArmHwCommand)
     with pytest.raises(codec.CodecError, match="tick: expected an integer"):
         codec.decode(b'{"stamp_ns":0,"tick":"x","side":"r","qd":[]}', m.ArmHwCommand)
+    with pytest.raises(codec.CodecError, match="rgb: not base64"):
+        codec.decode(b'{"stamp_ns":0,"camera":"c","width":1,"height":1,"fx":1,"fy":1,"cx":0,"cy":0,'
+                     b'"pose":[0,0,0,1,0,0,0],"rgb":"!!","depth":"","renderer":"egl"}', m.CameraSnapshot)
     with pytest.raises(codec.CodecError, match="not JSON"):
         codec.decode(b"\xff{", m.ArmHwCommand)
 
