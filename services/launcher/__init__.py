@@ -1,0 +1,1 @@
+"""The local launcher: ``mp up`` / ``mp down`` / ``mp ps`` over ``deploy/compose.yaml``."""

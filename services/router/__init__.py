@@ -1,0 +1,1 @@
+"""The cell's Zenoh router (``python -m services.router``)."""
