@@ -1,0 +1,251 @@
+"""What each hand kind is: its fingers, closing joints, preshapes, and where they sit in a model.
+
+Two kinds, after the manuals of the real hands:
+
+* ``barrett`` (right arm, BH8-like): one spread joint shared by F1 and F2, and per
+  finger a proximal joint with the distal coupled to it by a joint equality (so
+  one actuator per finger).  Spread 0 deg: F1 and F2 side by side opposing F3
+  (cylindrical, hook); 60 deg: three fingers equally spaced (spherical);
+  F1 and F2 opposed (pinch, two-finger).  The manual's spread scale puts the
+  opposed pinch at 180 deg; in our model each of F1 and F2 turns by the full
+  spread angle (``models/barrett_bh8.xml``), so they oppose at 90 deg and 180 deg
+  would make all three close the same way: the pinch uses 90 deg.
+* ``sdh2`` (left arm, Schunk SDH2-like): two actuated joints per finger and one
+  rotation joint turning two fingers about their axes (the second rotating
+  finger follows by a joint equality).  Rotation 0: the two fingers parallel,
+  opposing the thumb (cylindrical, hook); 60 deg: tripod (spherical); 90 deg:
+  the two fingers opposed (pinch, central grasp).
+
+A finger's *closure* is a number 0 (open) .. 1 (closed) mapped linearly onto its
+closing joints; the hand's *aperture* is ``1 - closure`` of the fingers a
+preshape uses.  :class:`HandLayout` binds a kind to the actuators, joints and
+taxel sites of one MjModel by the naming convention of the model contract.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+
+from common.cell import hand_device
+
+#: hand kind mounted on each arm side
+KIND_OF_SIDE = {"right": "barrett", "left": "sdh2"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Preshape:
+    """A named hand configuration.
+
+    Attributes:
+        name: ``cylindrical`` | ``spherical`` | ``hook`` | ``pinch``.
+        spread_rad: the spread (Barrett) or finger rotation (SDH2) joint, rad.
+        active: the fingers that grasp; the others stay open.
+    """
+    name: str
+    spread_rad: float
+    active: tuple[str, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class ClosingJoint:
+    """One joint a finger closes with: ``q = open + closure * (closed - open)`` in rad."""
+    joint: str  # name without the ``{side}_hand_`` prefix
+    open_rad: float
+    closed_rad: float
+
+
+@dataclasses.dataclass(frozen=True)
+class HandKind:
+    """The static description of one kind of hand.
+
+    Attributes:
+        name: ``barrett`` | ``sdh2``.
+        fingers: finger names, e.g. ``("f1", "f2", "f3")`` (also the pad names).
+        spread_joint: the preshape joint (name without the ``{side}_hand_`` prefix).
+        closing: per finger, the actuated joints it closes with.
+        preshapes: name -> :class:`Preshape`.
+        default_preshape: the preshape the driver starts in.
+    """
+    name: str
+    fingers: tuple[str, ...]
+    spread_joint: str
+    closing: dict[str, tuple[ClosingJoint, ...]]
+    preshapes: dict[str, Preshape]
+    default_preshape: str = "cylindrical"
+
+
+def _deg(d: float) -> float:
+    return math.radians(d)
+
+
+# Barrett: closure 0..1 = proximal 0..140 deg (its full range; the distal follows at 1/3).
+# Hook and pinch use F1 and F2; F3 stays open.
+BARRETT = HandKind(
+    name="barrett",
+    fingers=("f1", "f2", "f3"),
+    spread_joint="spread",
+    closing={f: (ClosingJoint(f"{f}_prox", 0.0, _deg(140.0)),) for f in ("f1", "f2", "f3")},
+    preshapes={
+        "cylindrical": Preshape("cylindrical", 0.0, ("f1", "f2", "f3")),
+        "hook": Preshape("hook", 0.0, ("f1", "f2")),
+        "spherical": Preshape("spherical", _deg(60.0), ("f1", "f2", "f3")),
+        "pinch": Preshape("pinch", _deg(90.0), ("f1", "f2")),  # F1 and F2 opposed in our model
+    },
+)
+
+# SDH2 closing profile (ours): open bends the proximal back 20 deg so the fingertips stand wider
+# than straight fingers; closed (proximal 80, distal 60 deg) wraps the fingertips over the palm.
+# Hook and pinch use the two rotating fingers F1, F3; the thumb F2 stays open.
+SDH2 = HandKind(
+    name="sdh2",
+    fingers=("f1", "f2", "f3"),
+    spread_joint="rot",
+    closing={f: (ClosingJoint(f"{f}_prox", _deg(-20.0), _deg(80.0)),
+                 ClosingJoint(f"{f}_dist", _deg(0.0), _deg(60.0))) for f in ("f1", "f2", "f3")},
+    preshapes={
+        "cylindrical": Preshape("cylindrical", 0.0, ("f1", "f2", "f3")),
+        "hook": Preshape("hook", 0.0, ("f1", "f3")),
+        "spherical": Preshape("spherical", _deg(60.0), ("f1", "f2", "f3")),
+        "pinch": Preshape("pinch", _deg(90.0), ("f1", "f3")),
+    },
+)
+
+KINDS = {k.name: k for k in (BARRETT, SDH2)}
+PRESHAPES = ("cylindrical", "spherical", "hook", "pinch")
+
+
+def kind_for_side(side: str) -> HandKind:
+    """The hand kind on an arm side; raises ValueError for an unknown side."""
+    if side not in KIND_OF_SIDE:
+        raise ValueError(f"side {side!r} is not one of {sorted(KIND_OF_SIDE)}")
+    return KINDS[KIND_OF_SIDE[side]]
+
+
+# ------------------------------------------------------------------ binding to a model
+
+
+@dataclasses.dataclass(frozen=True)
+class Pad:
+    """One fingertip tactile pad.
+
+    Attributes:
+        finger: finger name (``f1`` ...).
+        shape: (rows, cols) of the taxel grid.
+        site_ids: (rows*cols,) taxel site ids, row-major.
+    """
+    finger: str
+    shape: tuple[int, int]
+    site_ids: tuple[int, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class HandLayout:
+    """One hand kind bound to one MjModel.
+
+    Attributes:
+        side: ``right`` | ``left``.
+        kind: the :class:`HandKind`.
+        act_names: (n_act,) actuator names, in the order of ``HandHwCommand.q_ref``.
+        act_joints: (n_act,) joint names (full, side-prefixed) the actuators drive.
+        act_range: (n_act, 2) joint range of each actuated joint, rad.
+        act_effort: (n_act,) default effort limit (the actuator's forcerange), N m.
+        act_kp: (n_act,) position gain of each actuator, N m / rad.
+        act_kv: (n_act,) velocity gain of each actuator, N m s / rad.
+        spread_act: index of the spread actuator in ``act_names``.
+        finger_acts: per finger, indices of its closing actuators.
+        finger_open: per finger, (k,) open positions of its closing joints, rad.
+        finger_closed: per finger, (k,) closed positions, rad.
+        joint_names: every hand joint (full names), in model order.
+        joint_qpos: (n_joint,) qpos address of each hand joint.
+        hand_site: id of the ``{side}_hand_frame`` site.
+        pads: per finger its :class:`Pad`.
+    """
+    side: str
+    kind: HandKind
+    act_names: tuple[str, ...]
+    act_joints: tuple[str, ...]
+    act_range: np.ndarray
+    act_effort: np.ndarray
+    act_kp: np.ndarray
+    act_kv: np.ndarray
+    spread_act: int
+    finger_acts: dict[str, tuple[int, ...]]
+    finger_open: dict[str, np.ndarray]
+    finger_closed: dict[str, np.ndarray]
+    joint_names: tuple[str, ...]
+    joint_qpos: tuple[int, ...]
+    hand_site: int
+    pads: dict[str, Pad]
+
+    @property
+    def n_act(self) -> int:
+        return len(self.act_names)
+
+    def servo_time_constant(self, finger: str) -> float:
+        """Slowest ``kv / kp`` (s) of a finger's closing servos: how long its joints lag a step."""
+        acts = list(self.finger_acts[finger])
+        kp = np.maximum(self.act_kp[acts], 1e-9)
+        return float(np.max(self.act_kv[acts] / kp))
+
+
+def bind(model: mujoco.MjModel, side: str) -> HandLayout:
+    """Bind the hand kind of ``side`` to ``model`` through :func:`common.cell.hand_device`.
+
+    Raises:
+        ValueError: the model's hand is not this side's kind, or a joint, actuator or
+            site the kind needs is missing (the text names it).
+    """
+    kind = kind_for_side(side)
+    dev = hand_device(model, side)
+    if dev.kind != kind.name:
+        raise ValueError(f"hand {side}: the model's hand is a {dev.kind}, the driver expects a {kind.name}")
+    prefix = f"{side}_hand_"
+    index = {j: k for k, j in enumerate(dev.actuator_joints)}
+
+    def act_of(joint: str) -> int:
+        if prefix + joint not in index:
+            raise ValueError(f"model has no actuator driving joint {prefix + joint!r} "
+                             f"(actuators: {dev.actuator_names})")
+        return index[prefix + joint]
+
+    act_range = np.array([dev.joint_range[dev.joint_names.index(j)] for j in dev.actuator_joints],
+                         dtype=float)
+    finger_acts, finger_open, finger_closed = {}, {}, {}
+    for f in kind.fingers:
+        idx = tuple(act_of(cj.joint) for cj in kind.closing[f])
+        lo, hi = act_range[list(idx), 0], act_range[list(idx), 1]
+        finger_acts[f] = idx
+        finger_open[f] = np.clip([cj.open_rad for cj in kind.closing[f]], lo, hi)
+        finger_closed[f] = np.clip([cj.closed_rad for cj in kind.closing[f]], lo, hi)
+    return HandLayout(
+        side=side, kind=kind, act_names=dev.actuator_names, act_joints=dev.actuator_joints,
+        act_range=act_range, act_effort=np.asarray(dev.effort_limit, dtype=float),
+        act_kp=np.asarray(dev.kp, dtype=float), act_kv=np.asarray(dev.kv, dtype=float),
+        spread_act=act_of(kind.spread_joint),
+        finger_acts=finger_acts, finger_open=finger_open, finger_closed=finger_closed,
+        joint_names=dev.joint_names, joint_qpos=dev.qpos_adr, hand_site=dev.hand_site,
+        pads={f: Pad(f, tuple(dev.pad(f).shape), tuple(dev.pad(f).site_ids)) for f in kind.fingers},
+    )
+
+
+# ------------------------------------------------------------------ closure <-> joints
+
+
+def closure_to_q(layout: HandLayout, finger: str, closure: float) -> np.ndarray:
+    """(k,) closing-joint positions (rad) of ``finger`` at ``closure`` 0..1."""
+    o, c = layout.finger_open[finger], layout.finger_closed[finger]
+    return o + float(closure) * (c - o)
+
+
+def q_to_closure(layout: HandLayout, finger: str, q_act: np.ndarray) -> float:
+    """Closure 0..1 (unclipped) of ``finger`` from (n_act,) actuated-joint positions (rad).
+
+    The mean over the finger's closing joints of each joint's normalised position.
+    """
+    o, c = layout.finger_open[finger], layout.finger_closed[finger]
+    q = np.asarray(q_act, dtype=float)[list(layout.finger_acts[finger])]
+    return float(np.mean((q - o) / (c - o)))
