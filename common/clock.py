@@ -94,15 +94,23 @@ class TickBarrier:
         with self._cv:
             return set(self._members)
 
-    def _missing(self, tick: int) -> list[str]:
-        return sorted(m for m in self._members if self._acked.get(m, -1) < tick)
+    def _missing(self, tick: int, among: set[str] | None) -> list[str]:
+        live = self._members if among is None else self._members & among
+        return sorted(m for m in live if self._acked.get(m, -1) < tick)
 
-    def wait(self, tick: int) -> list[str]:
-        """Block until every live member acked ``tick``; return the members that did not in time."""
+    def wait(self, tick: int, members: set[str] | None = None) -> list[str]:
+        """Block until every live member acked ``tick``; return the members that did not in time.
+
+        Args:
+            tick: the tick to wait for.
+            members: wait only for these (still live) members: pass :attr:`members` as read
+                *before* publishing the tick, since a member that joined afterwards never saw
+                the tick and cannot ack it.  None: every live member.
+        """
         deadline = time.monotonic() + self.timeout_s
         with self._cv:
             while True:
-                missing = self._missing(tick)
+                missing = self._missing(tick, members)
                 left = deadline - time.monotonic()
                 if not missing or left <= 0:
                     return missing

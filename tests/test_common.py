@@ -111,3 +111,23 @@ def test_barrier_waits_for_members_and_forgets_dead_ones(router_endpoint):
         assert barrier.members == set()
         assert barrier.wait(3) == []
         barrier.close()
+
+
+def test_barrier_waits_only_for_the_members_it_is_told(router_endpoint):
+    """A member that joined after the tick was published is not waited for on that tick."""
+    with peer(router_endpoint) as owner_s, peer(router_endpoint) as member_s:
+        barrier = TickBarrier(owner_s, "t", "arm/right", timeout_s=3.0)
+        early = LockstepMember(member_s, "t", "arm/right", "early")
+        assert barrier.wait_members(1, 5.0)
+        before = barrier.members
+        late = LockstepMember(member_s, "t", "arm/right", "late")
+        assert barrier.wait_members(2, 5.0)
+        early.ack(5, 0)
+        t0 = time.monotonic()
+        assert barrier.wait(5, before) == []
+        assert time.monotonic() - t0 < 2.0  # did not sit out the 3 s timeout for "late"
+        barrier.timeout_s = 0.2
+        assert barrier.wait(5) == ["late"]
+        early.close()
+        late.close()
+        barrier.close()

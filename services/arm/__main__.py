@@ -163,9 +163,10 @@ class ArmService:
         except ValueError as e:
             self.throttle.warning("hw_state", f"ignored a hardware state: {e}")
             return
+        members = self.barrier.members if self.barrier is not None else set()
         self.bus.put(keys.arm_state(self.cell, self.side), arm_state)
         if self.barrier is not None:
-            missing = self.barrier.wait(st.tick)
+            missing = self.barrier.wait(st.tick, members)
             if missing:
                 self.throttle.warning("barrier", f"tick {st.tick}: no ack from {missing} within "
                                                  f"{self.barrier.timeout_s} s; going on without")

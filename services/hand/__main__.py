@@ -118,9 +118,10 @@ class HandService:
             self._publish_event("bad_state", str(e))
             state = None
         if state is not None:
+            members = self.barrier.members if self.barrier is not None else set()
             self.bus.put(keys.hand_state(self.cell, self.side), state)
             if self.barrier is not None:
-                missing = self.barrier.wait(hw.tick)
+                missing = self.barrier.wait(hw.tick, members)
                 if missing:
                     self._publish_event("lockstep_timeout", f"tick {hw.tick}: no ack from {missing}")
             with self._lock:

@@ -58,7 +58,8 @@ KINDS = {
 }
 
 
-def bench_kind(name: str, seconds: float, out_dir: str) -> str:
+def measure_kind(name: str, seconds: float, out_dir: str) -> tuple[float, float, float, float]:
+    """(messages/s, MB/s in, file MB, compression ratio) of the writer for one message kind."""
     key, make = KINDS[name]
     samples = [make(i) for i in range(8)]
     encoded = [(str(codec.encoding(m)), codec.encode(m)) for m in samples]
@@ -73,8 +74,24 @@ def bench_kind(name: str, seconds: float, out_dir: str) -> str:
     dt = time.perf_counter() - t0
     raw = sum(len(p) for _, p in encoded) / len(encoded) * n
     size = os.path.getsize(path)
-    return (f"{name:<26} {n / dt:10.0f} msg/s  {raw / dt / 1e6:8.1f} MB/s in  file {size / 1e6:8.2f} MB"
-            f"  ratio {raw / max(size, 1):5.2f}")
+    return n / dt, raw / dt / 1e6, size / 1e6, raw / max(size, 1)
+
+
+def bench_kind(name: str, seconds: float, out_dir: str) -> str:
+    rate, mbps, size_mb, ratio = measure_kind(name, seconds, out_dir)
+    return (f"{name:<26} {rate:10.0f} msg/s  {mbps:8.1f} MB/s in  file {size_mb:8.2f} MB"
+            f"  ratio {ratio:5.2f}")
+
+
+def run(seconds: float = 2.0) -> dict:
+    """Figures for ``make bench``."""
+    out = {}
+    with tempfile.TemporaryDirectory() as d:
+        for name in KINDS:
+            rate, mbps, _size, ratio = measure_kind(name, seconds, d)
+            out[f"recorder writer {name} msg/s"] = rate
+            out[f"recorder writer {name} compression ratio"] = ratio
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,6 @@
+description: >-
+  Unscrew validation (Sec. 3.4.2, Fig. 3.17): bottle 1 standing upright, alone, on the left half of
+  the table reach, where the left hand grasps it from the side and the right hand unscrews its cap.
+objects:
+  - kind: bottle_1
+    region: table_left

@@ -1,0 +1,2 @@
+description: The cell with nothing on the table.
+objects: []

@@ -1,0 +1,6 @@
+description: >-
+  Robust grasp validation (Sec. 3.4.1, Fig. 3.14): a hex dumbbell weight (dense) alone at a random position and yaw
+  on the table, within the reach of a top grasp.
+objects:
+  - kind: weight
+    region: table
