@@ -11,12 +11,16 @@ members, and so on.  A member
 1. declares a liveliness token ``keys.lockstep_member(cell, scope, name)``
    (:class:`LockstepMember`), so the barrier knows it exists and forgets it
    the moment it dies;
-2. for every tick it receives, sends its outputs for that tick and then a
+2. for every tick it receives, sends its commands for that tick (stamped with
+   the tick, ``source`` = its member name) and then a
    :class:`~common.messages.TickAck` on ``keys.lockstep_ack(cell, scope, name)``
-   from the same session (Zenoh keeps one session's messages in order, so the
-   outputs arrive before the ack).
+   saying how many commands it sent.
 
-The owner of the scope waits with :meth:`TickBarrier.wait` before it moves on.
+The owner of the scope calls :meth:`TickBarrier.note` for each command it has
+applied, and waits with :meth:`TickBarrier.wait` before it moves on: until every
+member acked the tick *and* its commands of the tick have arrived.  Zenoh may
+deliver a command after the ack that follows it (seen here on about 2 % of
+ticks between two peers), which would otherwise break determinism.
 """
 
 from __future__ import annotations
@@ -64,6 +68,8 @@ class TickBarrier:
         self._cv = threading.Condition()
         self._members: set[str] = set()
         self._acked: dict[str, int] = {}
+        self._sent: dict[tuple[str, int], int] = {}  # (member, tick) -> commands the ack announced
+        self._received: dict[tuple[str, int], int] = {}  # (member, tick) -> commands noted
         member_key = keys.lockstep_member(cell, scope, "*")
         # history=True: members that were alive before we subscribed count too.
         self._live_sub = session.liveliness().declare_subscriber(member_key, self._on_token, history=True)
@@ -87,7 +93,30 @@ class TickBarrier:
         with self._cv:
             if ack.tick > self._acked.get(ack.member, -1):
                 self._acked[ack.member] = ack.tick
+            if ack.sent:
+                self._sent[(ack.member, ack.tick)] = ack.sent
+            self._prune(ack.tick)
             self._cv.notify_all()
+
+    def note(self, member: str, tick: int) -> None:
+        """The owner has received (and applied) one command of ``tick`` from ``member``."""
+        with self._cv:
+            key = (member, tick)
+            self._received[key] = self._received.get(key, 0) + 1
+            self._cv.notify_all()
+
+    def _prune(self, tick: int, keep: int = 8) -> None:
+        if len(self._received) + len(self._sent) > 64:
+            for d in (self._sent, self._received):
+                for key in [k for k in d if k[1] < tick - keep]:
+                    del d[key]
+
+    def _done(self, member: str, tick: int) -> bool:
+        acked = self._acked.get(member, -1)
+        if acked < tick:
+            return False
+        key = (member, tick)
+        return acked > tick or self._received.get(key, 0) >= self._sent.get(key, 0)
 
     @property
     def members(self) -> set[str]:
@@ -96,7 +125,7 @@ class TickBarrier:
 
     def _missing(self, tick: int, among: set[str] | None) -> list[str]:
         live = self._members if among is None else self._members & among
-        return sorted(m for m in live if self._acked.get(m, -1) < tick)
+        return sorted(m for m in live if not self._done(m, tick))
 
     def wait(self, tick: int, members: set[str] | None = None) -> list[str]:
         """Block until every live member acked ``tick``; return the members that did not in time.
@@ -142,8 +171,9 @@ class LockstepMember:
                                               encoding=codec.encoding(TickAck),
                                               congestion_control=zenoh.CongestionControl.BLOCK)
 
-    def ack(self, tick: int, stamp_ns: int) -> None:
-        self._pub.put(codec.encode(TickAck(stamp_ns=stamp_ns, tick=tick, member=self.name)))
+    def ack(self, tick: int, stamp_ns: int, sent: int = 0) -> None:
+        """Done with ``tick``, after sending ``sent`` commands stamped with it."""
+        self._pub.put(codec.encode(TickAck(stamp_ns=stamp_ns, tick=tick, member=self.name, sent=sent)))
 
     def close(self) -> None:
         self._pub.undeclare()

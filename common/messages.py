@@ -34,10 +34,15 @@ class ClockTick:
 
 @message("mp.TickAck")
 class TickAck:
-    """A lockstep member is done with ``tick`` (its outputs for that tick are sent)."""
+    """A lockstep member is done with ``tick``: it sent ``sent`` commands for that tick before this ack.
+
+    Zenoh may deliver a member's command and its ack out of order, so the scope's owner
+    waits until it has received ``sent`` commands of the tick from the member as well.
+    """
     stamp_ns: int
     tick: int
     member: str
+    sent: int = 0
 
 
 # ------------------------------------------------------------------ hardware (sim <-> drivers)

@@ -46,8 +46,9 @@ class ArmTrace:
 
 
 def start_cell(spawn, clock: str, seed: int = 0):
-    sim = spawn("services.sim", ["--clock", clock, "--scenario", "empty", "--seed", str(seed),
-                                 "--wait-members", "1"], cell=CELL)
+    members = ["--wait-members", "1"] if clock == "lockstep" else []
+    sim = spawn("services.sim", ["--clock", clock, "--scenario", "empty", "--seed", str(seed), *members],
+                cell=CELL)
     arm = spawn("services.arm", ["--side", "right", "--clock", clock], cell=CELL)
     return sim, arm
 
@@ -69,7 +70,12 @@ def check_stop(result: dict, trace: list[ArmState]) -> None:
     assert moving, "the arm never moved"
     during = trace[moving[0]:]  # from the first commanded motion (after the tare)
     forces = np.array([np.linalg.norm(s.wrench_base[:3]) for s in during])
-    first = during[int(np.argmax(forces > FIRST_CONTACT_N))]
+    # onset of the contact that stopped the move: the first tick of the last run of ticks above the
+    # noise floor that reaches the threshold
+    hit = int(np.argmax(forces >= THRESHOLD_N))
+    assert forces[hit] >= THRESHOLD_N, f"the force never reached the threshold (max {forces.max():.2f} N)"
+    below = np.flatnonzero(forces[:hit] <= FIRST_CONTACT_N)
+    first = during[int(below[-1]) + 1 if below.size else 0]
     stop = np.array(result["stop_position"])
     assert np.linalg.norm(stop - np.array(first.ee_pose[:3])) < STOP_TOL_M
     assert forces.max() < 2 * THRESHOLD_N, f"peak force {forces.max():.2f} N"
@@ -96,7 +102,8 @@ def test_lockstep_is_deterministic(spawn, router_endpoint, session):
         sim, arm = start_cell(spawn, "lockstep", seed=7)
         assert wait_alive(session, keys.alive(CELL, "arm-right"), 60), arm.log()
         rec = ArmTrace(session, CELL, "right")
-        result = guarded_move(router_endpoint, "--no-tare")
+        # the same commands: zero until 8 s of sim time, then the move (the client joins before)
+        result = guarded_move(router_endpoint, "--no-tare", "--start-time", "8")
         assert result["event"] == "contact"
         rec.sub.undeclare()
         arm.stop()

@@ -131,3 +131,20 @@ def test_barrier_waits_only_for_the_members_it_is_told(router_endpoint):
         early.close()
         late.close()
         barrier.close()
+
+
+def test_barrier_waits_for_the_commands_an_ack_announces(router_endpoint):
+    """An ack that overtakes its command does not release the tick until the command is noted."""
+    with peer(router_endpoint) as owner_s, peer(router_endpoint) as member_s:
+        barrier = TickBarrier(owner_s, "t", "hand/left", timeout_s=0.3)
+        member = LockstepMember(member_s, "t", "hand/left", "cmdr")
+        assert barrier.wait_members(1, 5.0)
+        member.ack(9, 0, sent=1)
+        assert barrier.wait(9) == ["cmdr"]  # acked, but its command has not arrived
+        barrier.timeout_s = 5.0
+        threading.Timer(0.1, barrier.note, args=("cmdr", 9)).start()
+        assert barrier.wait(9) == []
+        member.ack(10, 0)  # nothing sent this tick: the ack alone suffices
+        assert barrier.wait(10) == []
+        member.close()
+        barrier.close()

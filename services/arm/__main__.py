@@ -113,6 +113,8 @@ class ArmService:
     def _command_sub(self, kind: str, cls: type, apply) -> zenoh.Subscriber:
         def on_command(cmd, _key: str) -> None:
             apply(cmd)
+            if self.barrier is not None:  # applied: the commander's tick may go on
+                self.barrier.note(cmd.source, cmd.tick)
             self.publish_events()
 
         def on_error(key: str, error: Exception) -> None:

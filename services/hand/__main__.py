@@ -81,6 +81,9 @@ class HandService:
             self.log.exception("command %s failed", cmd.mode)
             self._publish_event("error", f"command {cmd.mode!r}: {type(e).__name__}: {e}")
             return
+        finally:
+            if self.barrier is not None:  # handled: the commander's tick may go on
+                self.barrier.note(cmd.source, cmd.tick)
         if ev is not None:
             self.log.warning("refused: %s", ev.message)
             self.bus.put(keys.hand_event(self.cell, self.side), ev)

@@ -79,7 +79,8 @@ class SimService:
         self.mode = args.clock
         self.world = world
         self.period_ns = world.control_period_ns
-        self._lock = threading.Lock()
+        self.commands_after_ack = 0  # ticks whose command arrived after the driver's ack
+        self._lock = threading.Condition()  # guards the pending commands; notified on each
         self._pending_arm: dict[str, ArmHwCommand] = {}
         self._pending_hand: dict[str, HandHwCommand] = {}
         self._requests: queue.Queue = queue.Queue()
@@ -88,7 +89,7 @@ class SimService:
         self._last_bad_log = -1e9
         self._info = self._make_info()
         self._barrier = None
-        if self.mode == "lockstep" or args.wait_members > 0:
+        if self.mode == "lockstep":
             self._barrier = TickBarrier(session, self.cell, keys.SIM_SCOPE, timeout_s=args.lockstep_timeout_s)
         self._decls = self._declare()
 
@@ -132,6 +133,7 @@ class SimService:
                 return
             with self._lock:
                 self._pending_arm[side] = cmd
+                self._lock.notify_all()
         return cb
 
     def _hand_cmd_cb(self, side: str):
@@ -141,6 +143,7 @@ class SimService:
                 return
             with self._lock:
                 self._pending_hand[side] = cmd
+                self._lock.notify_all()
         return cb
 
     def _on_camera_query(self, cam: str):
@@ -286,7 +289,7 @@ class SimService:
                                            "velocity set to zero")
             self._watchdog_seen[side] = tripped
 
-    def wait_acks(self, stop: threading.Event, members: set[str]) -> None:
+    def wait_acks(self, stop: threading.Event, members: set[str]) -> list[str]:
         """Lockstep: block until every member acked the current tick, or the timeout.
 
         Args:
@@ -300,15 +303,47 @@ class SimService:
             b.timeout_s = max(0.0, min(POLL_S, left))  # slices: SIGINT is seen while a member is late
             missing = b.wait(tick, members)
             if not missing or stop.is_set():
-                return
+                return missing
             if left <= 0:
                 break
         log.warning("tick %d: lockstep timeout, missing %s", tick, missing)
         self.event("lockstep_timeout", f"tick {tick}: no ack within {self.args.lockstep_timeout_s} s from "
                                        f"{', '.join(missing)}", members=tuple(missing))
+        return missing
+
+    def wait_commands(self, members: set[str]) -> None:
+        """Lockstep: wait for the command of this tick from every driver that acked it.
+
+        A driver sends its command and then its ack, but the two are different publications
+        and may be delivered out of order; applying the previous tick's command would break
+        bit-for-bit determinism, so the sim waits for the command stamped with this tick.
+        """
+        tick = self.world.tick
+        wanted = [(self._pending_arm, m[4:]) for m in members if m.startswith("arm-")]
+        wanted += [(self._pending_hand, m[5:]) for m in members if m.startswith("hand-")]
+        deadline = time.monotonic() + self.args.lockstep_timeout_s
+        with self._lock:
+            first = True
+            while True:
+                late = [side for pending, side in wanted if pending.get(side) is None
+                        or pending[side].tick < tick]
+                if late and first:
+                    self.commands_after_ack += 1
+                first = False
+                left = deadline - time.monotonic()
+                if not late or left <= 0:
+                    break
+                self._lock.wait(left)
+        if late:
+            self.event("lockstep_timeout", f"tick {tick}: acked but no command of this tick from {late}",
+                       members=tuple(late))
 
     def wait_members(self, stop: threading.Event) -> None:
         n = self.args.wait_members
+        if n > 0 and self.mode != "lockstep":
+            # Drivers join the barrier only in lockstep; in realtime the clock runs like hardware's.
+            log.warning("--wait-members %d ignored: the realtime clock does not wait for anyone", n)
+            return
         if n <= 0:
             return
         log.info("waiting for %d lockstep member(s)", n)
@@ -325,7 +360,8 @@ class SimService:
             members = self._barrier.members if self.mode == "lockstep" else set()
             self.publish_tick()
             if self.mode == "lockstep":
-                self.wait_acks(stop, members)
+                missing = self.wait_acks(stop, members)
+                self.wait_commands(members - set(missing))
             else:
                 t0, paced_from = self._pace(t0, paced_from)
             self.apply_commands()
@@ -377,7 +413,8 @@ def main(argv: list[str] | None = None) -> int:
                 sim.run(stop)
         finally:
             sim.close()
-    log.info("stopped at tick %d", world.tick)
+    log.info("stopped at tick %d (lockstep: %d ticks waited for a command sent before its ack)",
+             world.tick, sim.commands_after_ack)
     return 0
 
 

@@ -65,7 +65,8 @@ class GuardedMove:
         max_distance_m: give up after this travel.
     """
 
-    def __init__(self, direction: np.ndarray, speed_m_s: float, force_n: float, max_distance_m: float):
+    def __init__(self, direction: np.ndarray, speed_m_s: float, force_n: float, max_distance_m: float,
+                 start_ns: int = 0):
         if not (0 < speed_m_s <= 0.5):
             raise ValueError(f"--speed {speed_m_s}: must be in (0, 0.5] m/s")
         if not (0 < force_n <= 200):
@@ -74,6 +75,7 @@ class GuardedMove:
             raise ValueError(f"--max-distance {max_distance_m}: must be in (0, 2] m")
         self.direction, self.speed = direction, speed_m_s
         self.force_n, self.max_distance = force_n, max_distance_m
+        self.start_ns = start_ns  # hold still until this sim time: reproducible runs in lockstep
         self.start: np.ndarray | None = None
         self.peak = 0.0
         self.done: str | None = None
@@ -82,6 +84,8 @@ class GuardedMove:
     def step(self, state: ArmState) -> np.ndarray:
         """Twist (6,) to command after ``state``; sets ``done`` when the move ends."""
         pos = np.array(state.ee_pose[:3])
+        if state.stamp_ns < self.start_ns:
+            return np.zeros(6)
         if self.start is None:
             self.start = pos
         force = float(np.linalg.norm(state.wrench_base[:3]))
@@ -97,7 +101,8 @@ class GuardedMove:
 
 
 def run(session: zenoh.Session, cell: str, side: str, move: GuardedMove, timeout_s: float,
-        settle_ticks: int = 25, tare: bool = True, log=print) -> GuardedMoveResult:
+        settle_ticks: int = 25, tare: bool = True, log=print,
+        first_state_timeout_s: float = 15.0) -> GuardedMoveResult:
     """Run a guarded move over the bus; returns when it ends (and the arm has been stopped)."""
     bus = Bus(session)
     states: queue.Queue[ArmState] = queue.Queue()
@@ -115,11 +120,18 @@ def run(session: zenoh.Session, cell: str, side: str, move: GuardedMove, timeout
         first = last = None
         stop_ticks = 0
         while stop_ticks <= settle_ticks:
+            wait = first_state_timeout_s if first is None else timeout_s - (time.monotonic() - t_wall)
             try:
-                st = states.get(timeout=max(0.05, timeout_s - (time.monotonic() - t_wall)))
+                st = states.get(timeout=max(0.05, wait))
             except queue.Empty:
+                if first is None:
+                    raise TimeoutError(f"no state from arm {side} of cell {cell} within {wait:.0f} s "
+                                       "(is the sim ticking?)") from None
                 move.done = move.done or "timeout"
                 break
+            if first is None and 0 < move.start_ns < st.stamp_ns:
+                raise RuntimeError(f"joined at sim time {st.stamp_ns / 1e9:.3f} s, after --start-time "
+                                   f"{move.start_ns / 1e9:.3f} s: the run would not be reproducible")
             first = st if first is None else first
             twist = move.step(st)
             if time.monotonic() - t_wall > timeout_s and not move.done:
@@ -127,7 +139,7 @@ def run(session: zenoh.Session, cell: str, side: str, move: GuardedMove, timeout
                 twist = np.zeros(6)
             bus.put(twist_key, TwistCommand(stamp_ns=st.stamp_ns, tick=st.tick, twist=tuple(twist.tolist()),
                                             frame="base", source=name))
-            member.ack(st.tick, st.stamp_ns)
+            member.ack(st.tick, st.stamp_ns, sent=1)
             last = st
             if move.done:
                 stop_ticks += 1
@@ -162,6 +174,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-distance", type=float, default=0.5, help="m")
     p.add_argument("--timeout", type=float, default=300.0, help="wall seconds")
     p.add_argument("--no-tare", action="store_true", help="keep the driver's current wrench zero")
+    p.add_argument("--start-time", type=float, default=0.0,
+                   help="sim seconds: hold still until then (lockstep runs then repeat bit for bit)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     add_common_args(p)
     p.set_defaults(func=_main)
@@ -169,7 +183,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _main(args: argparse.Namespace) -> int:
     try:
-        move = GuardedMove(parse_vector(args.direction), args.speed, args.force, args.max_distance)
+        move = GuardedMove(parse_vector(args.direction), args.speed, args.force, args.max_distance,
+                           start_ns=int(args.start_time * 1e9))
     except ValueError as e:
         print(f"mp guarded-move: {e}", file=sys.stderr)
         return 2

@@ -90,7 +90,7 @@ class Commander:
             except queue.Empty:
                 continue
             self.bus.put(key, TwistCommand(stamp_ns=st.stamp_ns, tick=st.tick, twist=TWIST, source="bench"))
-            self.member.ack(st.tick, st.stamp_ns)
+            self.member.ack(st.tick, st.stamp_ns, sent=1)
 
     def close(self):
         self.stop.set()
