@@ -83,15 +83,39 @@ def check_stop(result: dict, trace: list[ArmState]) -> None:
     assert result["contact_position"][2] < result["start_position"][2] - 0.01
 
 
+def check_trace(mcap_dir) -> None:
+    """The recorded trace, read with ``mp trace cat``, shows the force rising and the stop."""
+    files = list(mcap_dir.glob("*.mcap"))
+    assert len(files) == 1, files
+    out = subprocess.run([sys.executable, "-m", "common.cli", "trace", "cat", str(files[0]),
+                          "--topic", f"mp/{CELL}/arm/right/state"], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120, check=True)
+    states = [json.loads(line)["message"] for line in out.stdout.splitlines()]
+    assert len(states) > 1000
+    force = np.array([np.linalg.norm(m["wrench_base"][:3]) for m in states])
+    speed = np.array([np.linalg.norm(m["qd"]) for m in states])
+    hit = int(np.argmax(force >= THRESHOLD_N))
+    assert force[hit] >= THRESHOLD_N  # the force rose past the threshold ...
+    assert speed[:hit].max() > 1e-3  # ... while the arm moved ...
+    assert speed[-20:].max() < 1e-4  # ... and the arm stopped
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
-def test_guarded_move_stops_on_the_table(clock, spawn, router_endpoint, session):
+def test_guarded_move_stops_on_the_table(clock, spawn, router_endpoint, session, tmp_path):
+    runs = tmp_path / "runs"
+    recorder = spawn("services.recorder", ["--output-dir", str(runs), "--exclude", f"mp/{CELL}/hw/**"],
+                     cell=CELL)
+    assert wait_alive(session, keys.alive(CELL, "recorder"), 60), recorder.log()
     sim, arm = start_cell(spawn, clock)
     assert wait_alive(session, keys.alive(CELL, "arm-right"), 60), arm.log()
     trace = ArmTrace(session, CELL, "right")
     result = guarded_move(router_endpoint)
     check_stop(result, trace.ordered())
-    assert sim.stop() == 0 and arm.stop() == 0, sim.log() + arm.log()
+    assert arm.stop() == 0, arm.log()
+    assert sim.stop() == 0, sim.log()
+    assert recorder.stop() == 0, recorder.log()
+    check_trace(runs)
 
 
 @pytest.mark.slow
@@ -106,8 +130,7 @@ def test_lockstep_is_deterministic(spawn, router_endpoint, session):
         result = guarded_move(router_endpoint, "--no-tare", "--start-time", "8")
         assert result["event"] == "contact"
         rec.sub.undeclare()
-        arm.stop()
-        sim.stop()
+        assert arm.stop() == 0 and sim.stop() == 0
         traces.append({s.tick: (s.wrench, s.q) for s in rec.ordered()})
     common_ticks = sorted(set(traces[0]) & set(traces[1]))
     assert len(common_ticks) > 1000
