@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import threading
+import time
 from collections.abc import Callable, Iterator
 from typing import Any, TypeVar
 
@@ -84,15 +85,25 @@ class Bus:
 
         return self.session.declare_subscriber(key, cb)
 
-    def query(self, key: str, request: Any | None, reply_cls: type[T], timeout_s: float = 5.0) -> T:
-        """One query, the first good reply decoded; raises TimeoutError or codec.CodecError."""
+    def query(self, key: str, request: Any | None, reply_cls: type[T], timeout_s: float = 5.0,
+              attempts: int = 3) -> T:
+        """One query, the first good reply decoded; raises TimeoutError, RuntimeError or codec.CodecError.
+
+        A query that finds no queryable at all ends at once; right after a peer session opens,
+        its routes to the other peers may not be known yet, so such a query is tried again
+        (``attempts`` times, 0.5 s apart) before giving up.
+        """
         payload = codec.encode(request) if request is not None else None
-        replies = self.session.get(key, payload=payload, timeout=timeout_s)
-        for reply in replies:
-            if reply.ok is not None:
-                return codec.decode(reply.ok.payload, reply_cls)
-            err = reply.err.payload.to_string() if reply.err is not None else "unknown error"
-            raise RuntimeError(f"query {key}: {err}")
+        for attempt in range(attempts):
+            t0 = time.monotonic()
+            for reply in self.session.get(key, payload=payload, timeout=timeout_s):
+                if reply.ok is not None:
+                    return codec.decode(reply.ok.payload, reply_cls)
+                err = reply.err.payload.to_string() if reply.err is not None else "unknown error"
+                raise RuntimeError(f"query {key}: {err}")
+            if time.monotonic() - t0 >= timeout_s or attempt == attempts - 1:
+                break
+            time.sleep(0.5)
         raise TimeoutError(f"query {key}: no reply within {timeout_s} s (is the service up?)")
 
     def close(self) -> None:

@@ -14,6 +14,7 @@
 #   MP_ROUTER_PORT       router port                                        (7447)
 #   MP_SCENARIO, MP_SEED the sim's scenario and seed, also recorded         (empty, 0)
 #   MP_SIM_WAIT_MEMBERS  lockstep: ticks start once this many drivers joined (0; 4 = both arms and hands)
+#   MP_PERIOD_MS         control period (4 ms = 250 Hz: seven processes keep up on two cores; physics 1 kHz)
 #   MP_RUNS_DIR          where the recorder writes its MCAP files           (runs)
 #
 # Every healthcheck is `mp ps --alive <name>`: healthy once the service's liveliness token mp/<cell>/alive/<name>
@@ -59,7 +60,8 @@ services:
   sim:
     <<: *service
     command: [python, -m, services.sim, --scenario, "${MP_SCENARIO:-empty}", --seed, "${MP_SEED:-0}",
-              --clock, "${MP_CLOCK:-realtime}", --wait-members, "${MP_SIM_WAIT_MEMBERS:-0}"]
+              --clock, "${MP_CLOCK:-realtime}", --wait-members, "${MP_SIM_WAIT_MEMBERS:-0}",
+              --period-ms, "${MP_PERIOD_MS:-4}"]
     environment:
       MP_CELL: ${MP_CELL:-cell0}
       MP_CONNECT: ${MP_CONNECT:-tcp/router:7447}

@@ -42,7 +42,8 @@ def newest_trace(after: float) -> Path | None:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="demo", description=__doc__.split("\n")[0])
-    p.add_argument("--clock", choices=["realtime", "lockstep"], default="lockstep")
+    p.add_argument("--clock", choices=["realtime", "lockstep"], default="realtime",
+                   help="realtime: about 30 s here; lockstep: deterministic, about 3 times slower")
     p.add_argument("-f", "--file", default="deploy/compose.yaml")
     args = p.parse_args(argv)
     t0 = time.time()
@@ -69,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"demo: trace {trace.relative_to(ROOT)}", flush=True)
         _mp("trace", "info", str(trace), check=False)
         out = ROOT / "runs" / "demo-force.png"
-        _mp("trace", "plot", str(trace), "--topic", "*/arm/right/state", "--field", "wrench_base.2",
+        _mp("trace", "plot", str(trace), "--topic", "mp/*/arm/right/state", "--field", "wrench_base.2",
             "-o", str(out), check=False)
         print(f"demo: force plot {out.relative_to(ROOT)}")
     print(f"demo: {'success' if code == 0 else 'FAILED'} in {time.time() - t0:.0f} s wall")

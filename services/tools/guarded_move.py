@@ -108,15 +108,21 @@ def run(session: zenoh.Session, cell: str, side: str, move: GuardedMove, timeout
     states: queue.Queue[ArmState] = queue.Queue()
     events: queue.Queue[DriverEvent] = queue.Queue()
     name = f"guarded-move-{os.getpid()}"
-    member = LockstepMember(session, cell, keys.arm_scope(side), name)
     sub = bus.subscribe(keys.arm_state(cell, side), ArmState, lambda s, _k: states.put(s))
     ev_sub = bus.subscribe(keys.arm_event(cell, side), DriverEvent, lambda e, _k: events.put(e))
     twist_key = keys.arm_cmd(cell, side, "twist")
     t_wall = time.monotonic()
+    member = None
     try:
+        try:  # the arm is ticking (and the routes to it are known) before we tare and join its clock
+            states.get(timeout=first_state_timeout_s)
+        except queue.Empty:
+            raise TimeoutError(f"no state from arm {side} of cell {cell} within "
+                               f"{first_state_timeout_s:.0f} s (is the sim ticking?)") from None
         if tare:
             reply = bus.query(keys.arm_tare(cell, side), TareRequest(), TareReply, timeout_s=10.0)
             log(f"tared wrist wrench offset {np.round(reply.offset, 3).tolist()}")
+        member = LockstepMember(session, cell, keys.arm_scope(side), name)
         first = last = None
         stop_ticks = 0
         while stop_ticks <= settle_ticks:
@@ -145,10 +151,11 @@ def run(session: zenoh.Session, cell: str, side: str, move: GuardedMove, timeout
                 stop_ticks += 1
             while not events.empty():
                 ev = events.get()
-                if ev.kind in ("refused", "watchdog") and ev.source != name:
+                if ev.kind in ("refused", "watchdog") and not move.done:
                     log(f"arm event: {ev.kind}: {ev.message}")
     finally:
-        member.close()
+        if member is not None:
+            member.close()
         sub.undeclare()
         ev_sub.undeclare()
     start = move.start if move.start is not None else np.zeros(3)
