@@ -89,7 +89,8 @@ class Commander:
                 st = self.q.get(timeout=0.2)
             except queue.Empty:
                 continue
-            self.bus.put(key, TwistCommand(stamp_ns=st.stamp_ns, tick=st.tick, twist=TWIST, source="bench"))
+            self.bus.put(key, TwistCommand(stamp_ns=st.stamp_ns, tick=st.tick, twist=TWIST,
+                                           source=self.member.name))
             self.member.ack(st.tick, st.stamp_ns, sent=1)
 
     def close(self):
