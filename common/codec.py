@@ -68,12 +68,29 @@ def type_from_encoding(enc: zenoh.Encoding | str) -> type | None:
 # ---------------------------------------------------------------- encode
 
 
+_SCALARS = (float, int, str, bool, type(None))
+
+
+def _field_names(cls) -> tuple[str, ...]:
+    names = cls.__dict__.get("_FIELD_NAMES")
+    if names is None:
+        names = tuple(f.name for f in dataclasses.fields(cls))
+        type.__setattr__(cls, "_FIELD_NAMES", names)
+    return names
+
+
 def _to_json(value: Any) -> Any:
+    tv = type(value)
+    if tv in _SCALARS:
+        return value
     if dataclasses.is_dataclass(value):
-        return {f.name: _to_json(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        return {n: _to_json(getattr(value, n)) for n in _field_names(tv)}
     if isinstance(value, (bytes, bytearray, memoryview)):
         return base64.b64encode(bytes(value)).decode("ascii")
     if isinstance(value, (tuple, list)):
+        # fast path: a flat array of plain numbers goes to json as it is (NaN is refused there)
+        if all(type(v) is float or type(v) is int for v in value):
+            return value
         return [_to_json(v) for v in value]
     if isinstance(value, dict):
         return {str(k): _to_json(v) for k, v in value.items()}
@@ -110,79 +127,149 @@ def _hints(cls) -> dict[str, Any]:
     return cache
 
 
-def _from_json(tp: Any, value: Any, where: str) -> Any:
+Decoder = typing.Callable[[Any, str], Any]
+_DECODERS: dict[Any, Decoder] = {}
+
+
+def _decoder(tp: Any) -> Decoder:
+    """The decoding function of a field type, built once per type (decoding runs at the control rate)."""
+    dec = _DECODERS.get(tp)
+    if dec is None:
+        dec = _DECODERS[tp] = _make_decoder(tp)
+    return dec
+
+
+def _dec_float(value: Any, where: str) -> float:
+    t = type(value)
+    if t is not float and t is not int:
+        raise CodecError(f"{where}: expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise CodecError(f"{where}: {value!r} is not finite")
+    return float(value)
+
+
+def _dec_floats(value: Any, where: str) -> tuple[float, ...]:
+    if type(value) is not list:
+        raise CodecError(f"{where}: expected an array, got {type(value).__name__}")
+    if all(type(v) is float or type(v) is int for v in value):
+        out = tuple(map(float, value))
+        if all(map(math.isfinite, out)):
+            return out
+    return tuple(_dec_float(v, f"{where}[{i}]") for i, v in enumerate(value))  # names the bad item
+
+
+def _dec_int(value: Any, where: str) -> int:
+    if type(value) is not int:
+        raise CodecError(f"{where}: expected an integer, got {value!r}")
+    return value
+
+
+def _dec_bool(value: Any, where: str) -> bool:
+    if type(value) is not bool:
+        raise CodecError(f"{where}: expected true/false, got {value!r}")
+    return value
+
+
+def _dec_str(value: Any, where: str) -> str:
+    if type(value) is not str:
+        raise CodecError(f"{where}: expected a string, got {value!r}")
+    return value
+
+
+def _dec_bytes(value: Any, where: str) -> bytes:
+    if type(value) is not str:
+        raise CodecError(f"{where}: expected base64 text")
+    try:
+        return base64.b64decode(value, validate=True)
+    except (binascii.Error, ValueError) as e:
+        raise CodecError(f"{where}: not base64: {e}") from e
+
+
+def _make_decoder(tp: Any) -> Decoder:
+    simple = {float: _dec_float, int: _dec_int, bool: _dec_bool, str: _dec_str, bytes: _dec_bytes}
+    if tp in simple:
+        return simple[tp]
+    if tp is Any:
+        return lambda value, where: value
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         args = typing.get_args(tp)
-        if value is None and type(None) in args:
-            return None
-        for arg in args:
-            if arg is type(None):
-                continue
-            try:
-                return _from_json(arg, value, where)
-            except CodecError:
-                continue
-        raise CodecError(f"{where}: {value!r} fits none of {args}")
+        optional = type(None) in args
+        decs = [_decoder(a) for a in args if a is not type(None)]
+
+        def dec_union(value, where):
+            if value is None and optional:
+                return None
+            for d in decs:
+                try:
+                    return d(value, where)
+                except CodecError:
+                    continue
+            raise CodecError(f"{where}: {value!r} fits none of {args}")
+        return dec_union
     if dataclasses.is_dataclass(tp):
-        if not isinstance(value, dict):
-            raise CodecError(f"{where}: expected an object, got {type(value).__name__}")
-        return _build(tp, value, where)
+        return lambda value, where: _build(tp, value, where)
     if origin is tuple:
         args = typing.get_args(tp)
-        if not isinstance(value, list):
-            raise CodecError(f"{where}: expected an array, got {type(value).__name__}")
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_from_json(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
-        if len(args) != len(value):
-            raise CodecError(f"{where}: expected {len(args)} items, got {len(value)}")
-        pairs = enumerate(zip(args, value, strict=True))
-        return tuple(_from_json(a, v, f"{where}[{i}]") for i, (a, v) in pairs)
+            if args[0] is float:
+                return _dec_floats
+            item = _decoder(args[0])
+
+            def dec_var(value, where):
+                if type(value) is not list:
+                    raise CodecError(f"{where}: expected an array, got {type(value).__name__}")
+                return tuple(item(v, f"{where}[{i}]") for i, v in enumerate(value))
+            return dec_var
+        items = [_decoder(a) for a in args]
+
+        def dec_fixed(value, where):
+            if type(value) is not list:
+                raise CodecError(f"{where}: expected an array, got {type(value).__name__}")
+            if len(items) != len(value):
+                raise CodecError(f"{where}: expected {len(items)} items, got {len(value)}")
+            return tuple(d(v, f"{where}[{i}]") for i, (d, v) in enumerate(zip(items, value, strict=True)))
+        return dec_fixed
     if origin is dict:
-        if not isinstance(value, dict):
-            raise CodecError(f"{where}: expected an object")
-        vt = typing.get_args(tp)[1]
-        return {k: _from_json(vt, v, f"{where}.{k}") for k, v in value.items()}
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise CodecError(f"{where}: expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise CodecError(f"{where}: {value!r} is not finite")
-        return float(value)
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise CodecError(f"{where}: expected an integer, got {value!r}")
-        return value
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise CodecError(f"{where}: expected true/false, got {value!r}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise CodecError(f"{where}: expected a string, got {value!r}")
-        return value
-    if tp is bytes:
-        if not isinstance(value, str):
-            raise CodecError(f"{where}: expected base64 text")
-        try:
-            return base64.b64decode(value, validate=True)
-        except (binascii.Error, ValueError) as e:
-            raise CodecError(f"{where}: not base64: {e}") from e
-    if tp is Any:
-        return value
-    raise CodecError(f"{where}: unsupported field type {tp!r}")
+        vdec = _decoder(typing.get_args(tp)[1])
+
+        def dec_dict(value, where):
+            if type(value) is not dict:
+                raise CodecError(f"{where}: expected an object")
+            return {k: vdec(v, f"{where}.{k}") for k, v in value.items()}
+        return dec_dict
+
+    def unsupported(value, where):
+        raise CodecError(f"{where}: unsupported field type {tp!r}")
+    return unsupported
 
 
-def _build(cls, obj: dict, where: str):
-    hints = _hints(cls)
+def _fields_spec(cls) -> tuple[tuple[str, Decoder, bool], ...]:
+    spec = cls.__dict__.get("_FIELDS_SPEC")
+    if spec is None:
+        hints = _hints(cls)
+        spec = tuple((f.name, _decoder(hints[f.name]),
+                      f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING)
+                     for f in dataclasses.fields(cls))
+        type.__setattr__(cls, "_FIELDS_SPEC", spec)
+    return spec
+
+
+def _from_json(tp: Any, value: Any, where: str) -> Any:
+    return _decoder(tp)(value, where)
+
+
+def _build(cls, obj: Any, where: str):
+    if type(obj) is not dict:
+        raise CodecError(f"{where}: expected an object, got {type(obj).__name__}")
     kwargs = {}
-    for f in dataclasses.fields(cls):
-        if f.name in obj:
-            kwargs[f.name] = _from_json(hints[f.name], obj[f.name], f"{where}.{f.name}")
-        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            raise CodecError(f"{where}: missing field {f.name!r}")
-    unknown = set(obj) - {f.name for f in dataclasses.fields(cls)}
-    if unknown:
+    for name, dec, required in _fields_spec(cls):
+        if name in obj:
+            kwargs[name] = dec(obj[name], f"{where}.{name}")
+        elif required:
+            raise CodecError(f"{where}: missing field {name!r}")
+    if len(kwargs) != len(obj):
+        unknown = set(obj) - set(_field_names(cls))
         raise CodecError(f"{where}: unknown field(s) {sorted(unknown)}")
     return cls(**kwargs)
 
