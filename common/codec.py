@@ -90,7 +90,7 @@ def _to_json(value: Any) -> Any:
     if isinstance(value, (tuple, list)):
         # fast path: a flat array of plain numbers goes to json as it is (NaN is refused there)
         if all(type(v) is float or type(v) is int for v in value):
-            return value
+            return list(value)
         return [_to_json(v) for v in value]
     if isinstance(value, dict):
         return {str(k): _to_json(v) for k, v in value.items()}

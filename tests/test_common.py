@@ -50,6 +50,7 @@ def test_round_trip_and_schema(name, cls):
     import json
 
     jsonschema.validate(json.loads(data), codec.json_schema(cls))
+    assert codec.to_dict(msg) == json.loads(data)  # JSON-ready: lists, not tuples
     assert str(codec.encoding(cls)).endswith(name)
     assert codec.type_from_encoding(codec.encoding(cls)) is cls
 
