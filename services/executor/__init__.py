@@ -1,0 +1,1 @@
+"""Primitive executors: one process per embodiment, running manipulation primitives."""
