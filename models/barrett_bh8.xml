@@ -16,8 +16,10 @@
   180 deg all three side by side closing the same way.
   Per finger: proximal 0.070 m (0..140 deg, actuated), distal 0.058 m coupled to the proximal
   by a joint equality (q_dist = q_prox / 3).  Mass 1.2 kg.
-  Taxels: a 4 x 3 grid (rows along the finger from the distal joint toward the tip, 11 mm pitch;
-  columns across, 6.5 mm pitch) of `touch` sites on each distal link's inner face.
+  Taxels: a 4 x 3 grid of `touch` box sites tiling each distal link's whole inner face (rows
+  along the finger from the distal joint toward the tip, 15.5 mm pitch, from 1 mm before the
+  face's joint end to 3 mm past the tip; columns across, 7.5 mm pitch, 1.25 mm past each side;
+  3 mm deep into the link and out of it), abutting without overlap.  See the taxel class below.
 -->
 <mujoco model="barrett_bh8">
   <compiler angle="degree" autolimits="true"/>
@@ -47,8 +49,14 @@
         <geom condim="4" friction="1.0 0.005 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"
               rgba="0.15 0.15 0.17 1"/>
       </default>
+      <!-- A touch sensor counts a contact of its body when the ray from the contact point along
+           the normal, out of the body, meets its site: the boxes reach past the pad's edges (a
+           cylinder lying across the pad touches it only there: MuJoCo puts the points of that
+           line contact at the pad's sides) and 3 mm down the tip and side faces.  A contact
+           exactly on a face shared by two boxes counts in both: the rows are offset (margins
+           1 / 3 mm) so that no boundary lies at the face centre or the pad frame origin. -->
       <default class="taxel">
-        <site type="box" size="0.0015 0.00325 0.0055" rgba="0.1 0.5 0.9 0.6" group="4"/>
+        <site type="box" size="0.0030 0.003750 0.007750" rgba="0.1 0.5 0.9 0.6" group="4"/>
       </default>
     </default>
   </default>
@@ -69,18 +77,18 @@
             <geom name="f1_dist_geom" class="bh_tip" type="box" size="0.007 0.01 0.029" pos="0 0 0.029" mass="0.05"/>
             <!-- tactile pad on the inner face: x along the finger (toward the tip), z out of the pad -->
             <site name="f1_pad" pos="0.007 0 0.032" quat="0 0.70710678 0 0.70710678" size="0.002" group="5"/>
-                <site name="f1_tx_0_0" class="taxel" pos="0.0070 0.0065 0.0155"/>
-                <site name="f1_tx_0_1" class="taxel" pos="0.0070 0.0000 0.0155"/>
-                <site name="f1_tx_0_2" class="taxel" pos="0.0070 -0.0065 0.0155"/>
-                <site name="f1_tx_1_0" class="taxel" pos="0.0070 0.0065 0.0265"/>
-                <site name="f1_tx_1_1" class="taxel" pos="0.0070 0.0000 0.0265"/>
-                <site name="f1_tx_1_2" class="taxel" pos="0.0070 -0.0065 0.0265"/>
-                <site name="f1_tx_2_0" class="taxel" pos="0.0070 0.0065 0.0375"/>
-                <site name="f1_tx_2_1" class="taxel" pos="0.0070 0.0000 0.0375"/>
-                <site name="f1_tx_2_2" class="taxel" pos="0.0070 -0.0065 0.0375"/>
-                <site name="f1_tx_3_0" class="taxel" pos="0.0070 0.0065 0.0485"/>
-                <site name="f1_tx_3_1" class="taxel" pos="0.0070 0.0000 0.0485"/>
-                <site name="f1_tx_3_2" class="taxel" pos="0.0070 -0.0065 0.0485"/>
+            <site name="f1_tx_0_0" class="taxel" pos="0.0070 0.0075 0.006750"/>
+            <site name="f1_tx_0_1" class="taxel" pos="0.0070 0.0000 0.006750"/>
+            <site name="f1_tx_0_2" class="taxel" pos="0.0070 -0.0075 0.006750"/>
+            <site name="f1_tx_1_0" class="taxel" pos="0.0070 0.0075 0.022250"/>
+            <site name="f1_tx_1_1" class="taxel" pos="0.0070 0.0000 0.022250"/>
+            <site name="f1_tx_1_2" class="taxel" pos="0.0070 -0.0075 0.022250"/>
+            <site name="f1_tx_2_0" class="taxel" pos="0.0070 0.0075 0.037750"/>
+            <site name="f1_tx_2_1" class="taxel" pos="0.0070 0.0000 0.037750"/>
+            <site name="f1_tx_2_2" class="taxel" pos="0.0070 -0.0075 0.037750"/>
+            <site name="f1_tx_3_0" class="taxel" pos="0.0070 0.0075 0.053250"/>
+            <site name="f1_tx_3_1" class="taxel" pos="0.0070 0.0000 0.053250"/>
+            <site name="f1_tx_3_2" class="taxel" pos="0.0070 -0.0075 0.053250"/>
           </body>
         </body>
       </body>
@@ -95,18 +103,18 @@
             <geom name="f2_dist_geom" class="bh_tip" type="box" size="0.007 0.01 0.029" pos="0 0 0.029" mass="0.05"/>
             <!-- tactile pad on the inner face: x along the finger (toward the tip), z out of the pad -->
             <site name="f2_pad" pos="0.007 0 0.032" quat="0 0.70710678 0 0.70710678" size="0.002" group="5"/>
-                <site name="f2_tx_0_0" class="taxel" pos="0.0070 0.0065 0.0155"/>
-                <site name="f2_tx_0_1" class="taxel" pos="0.0070 0.0000 0.0155"/>
-                <site name="f2_tx_0_2" class="taxel" pos="0.0070 -0.0065 0.0155"/>
-                <site name="f2_tx_1_0" class="taxel" pos="0.0070 0.0065 0.0265"/>
-                <site name="f2_tx_1_1" class="taxel" pos="0.0070 0.0000 0.0265"/>
-                <site name="f2_tx_1_2" class="taxel" pos="0.0070 -0.0065 0.0265"/>
-                <site name="f2_tx_2_0" class="taxel" pos="0.0070 0.0065 0.0375"/>
-                <site name="f2_tx_2_1" class="taxel" pos="0.0070 0.0000 0.0375"/>
-                <site name="f2_tx_2_2" class="taxel" pos="0.0070 -0.0065 0.0375"/>
-                <site name="f2_tx_3_0" class="taxel" pos="0.0070 0.0065 0.0485"/>
-                <site name="f2_tx_3_1" class="taxel" pos="0.0070 0.0000 0.0485"/>
-                <site name="f2_tx_3_2" class="taxel" pos="0.0070 -0.0065 0.0485"/>
+            <site name="f2_tx_0_0" class="taxel" pos="0.0070 0.0075 0.006750"/>
+            <site name="f2_tx_0_1" class="taxel" pos="0.0070 0.0000 0.006750"/>
+            <site name="f2_tx_0_2" class="taxel" pos="0.0070 -0.0075 0.006750"/>
+            <site name="f2_tx_1_0" class="taxel" pos="0.0070 0.0075 0.022250"/>
+            <site name="f2_tx_1_1" class="taxel" pos="0.0070 0.0000 0.022250"/>
+            <site name="f2_tx_1_2" class="taxel" pos="0.0070 -0.0075 0.022250"/>
+            <site name="f2_tx_2_0" class="taxel" pos="0.0070 0.0075 0.037750"/>
+            <site name="f2_tx_2_1" class="taxel" pos="0.0070 0.0000 0.037750"/>
+            <site name="f2_tx_2_2" class="taxel" pos="0.0070 -0.0075 0.037750"/>
+            <site name="f2_tx_3_0" class="taxel" pos="0.0070 0.0075 0.053250"/>
+            <site name="f2_tx_3_1" class="taxel" pos="0.0070 0.0000 0.053250"/>
+            <site name="f2_tx_3_2" class="taxel" pos="0.0070 -0.0075 0.053250"/>
           </body>
         </body>
       </body>
@@ -120,18 +128,18 @@
             <geom name="f3_dist_geom" class="bh_tip" type="box" size="0.007 0.01 0.029" pos="0 0 0.029" mass="0.05"/>
             <!-- tactile pad on the inner face: x along the finger (toward the tip), z out of the pad -->
             <site name="f3_pad" pos="0.007 0 0.032" quat="0 0.70710678 0 0.70710678" size="0.002" group="5"/>
-                <site name="f3_tx_0_0" class="taxel" pos="0.0070 0.0065 0.0155"/>
-                <site name="f3_tx_0_1" class="taxel" pos="0.0070 0.0000 0.0155"/>
-                <site name="f3_tx_0_2" class="taxel" pos="0.0070 -0.0065 0.0155"/>
-                <site name="f3_tx_1_0" class="taxel" pos="0.0070 0.0065 0.0265"/>
-                <site name="f3_tx_1_1" class="taxel" pos="0.0070 0.0000 0.0265"/>
-                <site name="f3_tx_1_2" class="taxel" pos="0.0070 -0.0065 0.0265"/>
-                <site name="f3_tx_2_0" class="taxel" pos="0.0070 0.0065 0.0375"/>
-                <site name="f3_tx_2_1" class="taxel" pos="0.0070 0.0000 0.0375"/>
-                <site name="f3_tx_2_2" class="taxel" pos="0.0070 -0.0065 0.0375"/>
-                <site name="f3_tx_3_0" class="taxel" pos="0.0070 0.0065 0.0485"/>
-                <site name="f3_tx_3_1" class="taxel" pos="0.0070 0.0000 0.0485"/>
-                <site name="f3_tx_3_2" class="taxel" pos="0.0070 -0.0065 0.0485"/>
+            <site name="f3_tx_0_0" class="taxel" pos="0.0070 0.0075 0.006750"/>
+            <site name="f3_tx_0_1" class="taxel" pos="0.0070 0.0000 0.006750"/>
+            <site name="f3_tx_0_2" class="taxel" pos="0.0070 -0.0075 0.006750"/>
+            <site name="f3_tx_1_0" class="taxel" pos="0.0070 0.0075 0.022250"/>
+            <site name="f3_tx_1_1" class="taxel" pos="0.0070 0.0000 0.022250"/>
+            <site name="f3_tx_1_2" class="taxel" pos="0.0070 -0.0075 0.022250"/>
+            <site name="f3_tx_2_0" class="taxel" pos="0.0070 0.0075 0.037750"/>
+            <site name="f3_tx_2_1" class="taxel" pos="0.0070 0.0000 0.037750"/>
+            <site name="f3_tx_2_2" class="taxel" pos="0.0070 -0.0075 0.037750"/>
+            <site name="f3_tx_3_0" class="taxel" pos="0.0070 0.0075 0.053250"/>
+            <site name="f3_tx_3_1" class="taxel" pos="0.0070 0.0000 0.053250"/>
+            <site name="f3_tx_3_2" class="taxel" pos="0.0070 -0.0075 0.053250"/>
           </body>
         </body>
       </body>

@@ -12,8 +12,10 @@
   the thumb, 60 deg tripod, 90 deg F1 and F3 opposed.
   Per finger two actuated joints: proximal 0.0865 m and distal 0.0685 m, both -90..90 deg
   (positive closes).  7 DOF, mass 1.95 kg.
-  Taxels: a 4 x 3 grid (rows along the finger from the distal joint toward the tip, 13 mm pitch;
-  columns across, 7.5 mm pitch) of `touch` sites on each distal link's inner face.
+  Taxels: a 4 x 3 grid of `touch` box sites tiling each distal link's whole inner face (rows
+  along the finger from the distal joint toward the tip, 18.25 mm pitch, from 1.25 mm before the
+  face's joint end to 3.25 mm past the tip; columns across, 9 mm pitch, 1.5 mm past each side;
+  3 mm deep into the link and out of it), abutting without overlap.  See the taxel class below.
 -->
 <mujoco model="sdh2">
   <compiler angle="degree" autolimits="true"/>
@@ -44,8 +46,14 @@
         <geom condim="4" friction="1.0 0.005 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"
               rgba="0.2 0.2 0.22 1"/>
       </default>
+      <!-- A touch sensor counts a contact of its body when the ray from the contact point along
+           the normal, out of the body, meets its site: the boxes reach past the pad's edges (a
+           cylinder lying across the pad touches it only there: MuJoCo puts the points of that
+           line contact at the pad's sides) and 3 mm down the tip and side faces.  A contact
+           exactly on a face shared by two boxes counts in both: the rows are offset (margins
+           1.25 / 3.25 mm) so that no boundary lies at the face centre or the pad frame origin. -->
       <default class="taxel">
-        <site type="box" size="0.0015 0.00375 0.0065" rgba="0.1 0.5 0.9 0.6" group="4"/>
+        <site type="box" size="0.0030 0.004500 0.009125" rgba="0.1 0.5 0.9 0.6" group="4"/>
       </default>
     </default>
   </default>
@@ -66,18 +74,18 @@
             <geom name="f1_dist_geom" class="sdh_tip" type="box" size="0.008 0.012 0.03425" pos="0 0 0.03425" mass="0.07"/>
             <!-- tactile pad on the inner face: x along the finger (toward the tip), z out of the pad -->
             <site name="f1_pad" pos="0.008 0 0.038" quat="0 0.70710678 0 0.70710678" size="0.002" group="5"/>
-                <site name="f1_tx_0_0" class="taxel" pos="0.0080 0.0075 0.0185"/>
-                <site name="f1_tx_0_1" class="taxel" pos="0.0080 0.0000 0.0185"/>
-                <site name="f1_tx_0_2" class="taxel" pos="0.0080 -0.0075 0.0185"/>
-                <site name="f1_tx_1_0" class="taxel" pos="0.0080 0.0075 0.0315"/>
-                <site name="f1_tx_1_1" class="taxel" pos="0.0080 0.0000 0.0315"/>
-                <site name="f1_tx_1_2" class="taxel" pos="0.0080 -0.0075 0.0315"/>
-                <site name="f1_tx_2_0" class="taxel" pos="0.0080 0.0075 0.0445"/>
-                <site name="f1_tx_2_1" class="taxel" pos="0.0080 0.0000 0.0445"/>
-                <site name="f1_tx_2_2" class="taxel" pos="0.0080 -0.0075 0.0445"/>
-                <site name="f1_tx_3_0" class="taxel" pos="0.0080 0.0075 0.0575"/>
-                <site name="f1_tx_3_1" class="taxel" pos="0.0080 0.0000 0.0575"/>
-                <site name="f1_tx_3_2" class="taxel" pos="0.0080 -0.0075 0.0575"/>
+            <site name="f1_tx_0_0" class="taxel" pos="0.0080 0.0090 0.007875"/>
+            <site name="f1_tx_0_1" class="taxel" pos="0.0080 0.0000 0.007875"/>
+            <site name="f1_tx_0_2" class="taxel" pos="0.0080 -0.0090 0.007875"/>
+            <site name="f1_tx_1_0" class="taxel" pos="0.0080 0.0090 0.026125"/>
+            <site name="f1_tx_1_1" class="taxel" pos="0.0080 0.0000 0.026125"/>
+            <site name="f1_tx_1_2" class="taxel" pos="0.0080 -0.0090 0.026125"/>
+            <site name="f1_tx_2_0" class="taxel" pos="0.0080 0.0090 0.044375"/>
+            <site name="f1_tx_2_1" class="taxel" pos="0.0080 0.0000 0.044375"/>
+            <site name="f1_tx_2_2" class="taxel" pos="0.0080 -0.0090 0.044375"/>
+            <site name="f1_tx_3_0" class="taxel" pos="0.0080 0.0090 0.062625"/>
+            <site name="f1_tx_3_1" class="taxel" pos="0.0080 0.0000 0.062625"/>
+            <site name="f1_tx_3_2" class="taxel" pos="0.0080 -0.0090 0.062625"/>
           </body>
         </body>
       </body>
@@ -91,18 +99,18 @@
             <geom name="f2_dist_geom" class="sdh_tip" type="box" size="0.008 0.012 0.03425" pos="0 0 0.03425" mass="0.07"/>
             <!-- tactile pad on the inner face: x along the finger (toward the tip), z out of the pad -->
             <site name="f2_pad" pos="0.008 0 0.038" quat="0 0.70710678 0 0.70710678" size="0.002" group="5"/>
-                <site name="f2_tx_0_0" class="taxel" pos="0.0080 0.0075 0.0185"/>
-                <site name="f2_tx_0_1" class="taxel" pos="0.0080 0.0000 0.0185"/>
-                <site name="f2_tx_0_2" class="taxel" pos="0.0080 -0.0075 0.0185"/>
-                <site name="f2_tx_1_0" class="taxel" pos="0.0080 0.0075 0.0315"/>
-                <site name="f2_tx_1_1" class="taxel" pos="0.0080 0.0000 0.0315"/>
-                <site name="f2_tx_1_2" class="taxel" pos="0.0080 -0.0075 0.0315"/>
-                <site name="f2_tx_2_0" class="taxel" pos="0.0080 0.0075 0.0445"/>
-                <site name="f2_tx_2_1" class="taxel" pos="0.0080 0.0000 0.0445"/>
-                <site name="f2_tx_2_2" class="taxel" pos="0.0080 -0.0075 0.0445"/>
-                <site name="f2_tx_3_0" class="taxel" pos="0.0080 0.0075 0.0575"/>
-                <site name="f2_tx_3_1" class="taxel" pos="0.0080 0.0000 0.0575"/>
-                <site name="f2_tx_3_2" class="taxel" pos="0.0080 -0.0075 0.0575"/>
+            <site name="f2_tx_0_0" class="taxel" pos="0.0080 0.0090 0.007875"/>
+            <site name="f2_tx_0_1" class="taxel" pos="0.0080 0.0000 0.007875"/>
+            <site name="f2_tx_0_2" class="taxel" pos="0.0080 -0.0090 0.007875"/>
+            <site name="f2_tx_1_0" class="taxel" pos="0.0080 0.0090 0.026125"/>
+            <site name="f2_tx_1_1" class="taxel" pos="0.0080 0.0000 0.026125"/>
+            <site name="f2_tx_1_2" class="taxel" pos="0.0080 -0.0090 0.026125"/>
+            <site name="f2_tx_2_0" class="taxel" pos="0.0080 0.0090 0.044375"/>
+            <site name="f2_tx_2_1" class="taxel" pos="0.0080 0.0000 0.044375"/>
+            <site name="f2_tx_2_2" class="taxel" pos="0.0080 -0.0090 0.044375"/>
+            <site name="f2_tx_3_0" class="taxel" pos="0.0080 0.0090 0.062625"/>
+            <site name="f2_tx_3_1" class="taxel" pos="0.0080 0.0000 0.062625"/>
+            <site name="f2_tx_3_2" class="taxel" pos="0.0080 -0.0090 0.062625"/>
           </body>
         </body>
       </body>
@@ -117,18 +125,18 @@
             <geom name="f3_dist_geom" class="sdh_tip" type="box" size="0.008 0.012 0.03425" pos="0 0 0.03425" mass="0.07"/>
             <!-- tactile pad on the inner face: x along the finger (toward the tip), z out of the pad -->
             <site name="f3_pad" pos="0.008 0 0.038" quat="0 0.70710678 0 0.70710678" size="0.002" group="5"/>
-                <site name="f3_tx_0_0" class="taxel" pos="0.0080 0.0075 0.0185"/>
-                <site name="f3_tx_0_1" class="taxel" pos="0.0080 0.0000 0.0185"/>
-                <site name="f3_tx_0_2" class="taxel" pos="0.0080 -0.0075 0.0185"/>
-                <site name="f3_tx_1_0" class="taxel" pos="0.0080 0.0075 0.0315"/>
-                <site name="f3_tx_1_1" class="taxel" pos="0.0080 0.0000 0.0315"/>
-                <site name="f3_tx_1_2" class="taxel" pos="0.0080 -0.0075 0.0315"/>
-                <site name="f3_tx_2_0" class="taxel" pos="0.0080 0.0075 0.0445"/>
-                <site name="f3_tx_2_1" class="taxel" pos="0.0080 0.0000 0.0445"/>
-                <site name="f3_tx_2_2" class="taxel" pos="0.0080 -0.0075 0.0445"/>
-                <site name="f3_tx_3_0" class="taxel" pos="0.0080 0.0075 0.0575"/>
-                <site name="f3_tx_3_1" class="taxel" pos="0.0080 0.0000 0.0575"/>
-                <site name="f3_tx_3_2" class="taxel" pos="0.0080 -0.0075 0.0575"/>
+            <site name="f3_tx_0_0" class="taxel" pos="0.0080 0.0090 0.007875"/>
+            <site name="f3_tx_0_1" class="taxel" pos="0.0080 0.0000 0.007875"/>
+            <site name="f3_tx_0_2" class="taxel" pos="0.0080 -0.0090 0.007875"/>
+            <site name="f3_tx_1_0" class="taxel" pos="0.0080 0.0090 0.026125"/>
+            <site name="f3_tx_1_1" class="taxel" pos="0.0080 0.0000 0.026125"/>
+            <site name="f3_tx_1_2" class="taxel" pos="0.0080 -0.0090 0.026125"/>
+            <site name="f3_tx_2_0" class="taxel" pos="0.0080 0.0090 0.044375"/>
+            <site name="f3_tx_2_1" class="taxel" pos="0.0080 0.0000 0.044375"/>
+            <site name="f3_tx_2_2" class="taxel" pos="0.0080 -0.0090 0.044375"/>
+            <site name="f3_tx_3_0" class="taxel" pos="0.0080 0.0090 0.062625"/>
+            <site name="f3_tx_3_1" class="taxel" pos="0.0080 0.0000 0.062625"/>
+            <site name="f3_tx_3_2" class="taxel" pos="0.0080 -0.0090 0.062625"/>
           </body>
         </body>
       </body>

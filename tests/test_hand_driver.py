@@ -28,6 +28,7 @@ CYL_CLEAR_M = 0.005  # clearance to a finger the preshape does not use
 CYL_HALF_LENGTH_M = 0.015  # short: its rim meets the pads inside the taxel grid
 TICK_S = 0.002
 PRESHAPE_TICKS = 1000  # 2 s: the models' spread servos settle in about 1.5 s
+SETTLE_TICKS = 100  # 0.2 s: fingers stopped on the palm come to rest (they stop in about 0.07 s)
 
 
 @pytest.fixture(scope="module")
@@ -256,17 +257,25 @@ def test_close_in_the_air_stops_blocked_at_the_fingers_limit(torso):
     run(sim, driver, 200)
     _accept(driver, _cmd(sim, "close"))
     events = []
-    state = run(sim, driver, 2500, until=lambda s: events.extend(driver.pop_events()) or bool(events))
+    dev = hand_device(torso, "right")
+    touched_palm = set()
+
+    def watch(_state) -> bool:
+        touching = [{int(torso.geom_bodyid[c.geom1]), int(torso.geom_bodyid[c.geom2])}
+                    for c in sim.data.contact[:sim.data.ncon]]
+        touched_palm.update(pad.name for pad in dev.pads if {pad.body, dev.base_body} in touching)
+        events.extend(driver.pop_events())
+        return bool(events)
+
+    run(sim, driver, 2500, until=watch)
+    # a fingertip folding onto the palm hits it (its pad reads the impact) and stops, then rests
+    state = run(sim, driver, SETTLE_TICKS, until=lambda s: watch(s) and False)
     assert [e.kind for e in events] == ["close_done"]
     by_name = {f.name: f for f in state.fingers}
-    dev = hand_device(torso, "right")
-    touching_palm = {dev.pads[i].name for i in range(len(dev.pads))
-                     if any({int(torso.geom_bodyid[c.geom1]), int(torso.geom_bodyid[c.geom2])}
-                            == {dev.pads[i].body, dev.base_body} for c in sim.data.contact[:sim.data.ncon])}
     for name in driver.preshape.active:
         assert by_name[name].blocked and not by_name[name].in_contact
         # what stopped it: its joint limit, or its fingertip folded onto the palm
-        assert driver.fingers[name].closure > 0.98 or name in touching_palm, name
+        assert driver.fingers[name].closure > 0.98 or name in touched_palm, name
         assert driver.fingers[name].closure > 0.5
     assert driver.fingers["f3"].closure < 0.05  # the hook leaves F3 open
 

@@ -30,6 +30,7 @@ CELL = "thand"
 SIDE = "right"
 JOINT_TOL_RAD = 0.03  # preshape spread reached, rad
 PRESHAPE_TICKS = 1000  # 2 s of sim time: the spread servo settles in about 1.5 s
+SETTLE_NS = 200_000_000  # sim time for fingers stopped on the palm to come to rest (about 70 ms)
 WAIT_S = 20.0  # wall seconds for the service to come up / answer
 
 
@@ -195,8 +196,10 @@ def test_realtime_with_the_real_sim_closes_the_hand(spawn, session):
         members = session.liveliness().get(keys.lockstep_member(CELL, keys.SIM_SCOPE, "*"), timeout=1.0)
         assert not [r for r in members if r.ok is not None]  # realtime: not a lockstep member
         bus.put(keys.hand_cmd(CELL, SIDE), HandCommand(stamp_ns=0, tick=0, mode="close"))
-        assert events.wait_for(lambda e: e.kind == "close_done") is not None, hand.log()
-        last = states.wait_for(lambda s: s.mode == "close")
+        done = events.wait_for(lambda e: e.kind == "close_done")
+        assert done is not None, hand.log()
+        # the fingertips fold onto the palm, hitting it (the pads read the impact), then rest there
+        last = states.wait_for(lambda s: s.mode == "close" and s.stamp_ns >= done.stamp_ns + SETTLE_NS)
         assert last is not None and all(f.blocked for f in last.fingers)
     finally:
         bus.close()

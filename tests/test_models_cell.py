@@ -33,6 +33,16 @@ SETTLE_TOL_RAD = 0.02  # a position actuator reaches its unloaded target within 
 SETTLE_TIME_S = 2.0  # ... in this long (the finger actuators are damped to about 0.3 s)
 TOUCH_MIN_N = 0.5  # a pressing fingertip reads at least this much on its taxels
 TOUCH_SUM_REL_TOL = 0.05  # taxel sum vs total contact normal force on the pad
+CYL_RADIUS_M = 0.03  # the cylinder of the power grasp, pressed across a pad
+CYL_HALF_LENGTH_M = 0.02  # longer than any pad is wide: it lies across the whole pad
+CYL_PRESS_RAD = 0.1  # the pressing finger's joint references go this far past the touch
+CYL_PRESS_S = 0.3
+CYL_TOUCH_MIN_N = 1.0  # each press loads the pad at least this much
+CYL_SUM_REL_TOL = 0.10  # taxel sum vs the pad's contact normal force, pressing the cylinder
+EDGE_NEAR_M = 0.001  # a contact this close to a pad edge is "at the edge" ...
+JOINT_EDGE_NEAR_M = 0.004  # ... at the joint end: pressing rolls the finger a few mm along the cylinder
+TAXEL_MARGIN_MIN_M = 0.0005  # the taxel tiling reaches at least this far past every edge of the pad face
+TAXEL_DEPTH_MIN_M = 0.002  # ... and this deep into the link and out of its surface
 CAMERA_FOVY_DEG = 43.0
 
 ARM_JOINT_AXES = ("z", "y", "z", "y", "z", "y", "z")  # S1 S2 S3 E1 E2 W1 W2, in each link's frame
@@ -477,6 +487,171 @@ def _quat(rot: np.ndarray) -> np.ndarray:
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(rot).ravel())
     return q
+
+
+def _pad_geom(model: mujoco.MjModel, pad: cell.TactilePad) -> int:
+    """The one collision geom of the distal link that carries ``pad``."""
+    geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == pad.body]
+    assert len(geoms) == 1, [model.geom(g).name for g in geoms]
+    return geoms[0]
+
+
+def _pad_rot(model: mujoco.MjModel, site: int) -> np.ndarray:
+    """(3, 3) rotation of a site in its body's frame."""
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.site_quat[site])
+    return rot.reshape(3, 3)
+
+
+def _face_in_pad(model: mujoco.MjModel, pad: cell.TactilePad) -> tuple[np.ndarray, np.ndarray]:
+    """(3,) lower and upper corners of the distal link's box in the pad frame, m (upper z: the pad face)."""
+    g = _pad_geom(model, pad)
+    assert model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.geom_quat[g])
+    corners = np.array(list(itertools.product((-1, 1), repeat=3))) * model.geom_size[g]
+    body = model.geom_pos[g] + corners @ rot.reshape(3, 3).T
+    pad_rot = _pad_rot(model, pad.pad_site)
+    in_pad = (body - model.site_pos[pad.pad_site]) @ pad_rot
+    return in_pad.min(axis=0), in_pad.max(axis=0)
+
+
+def _taxel_boxes(model: mujoco.MjModel, pad: cell.TactilePad) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) lower and upper corners of the taxel boxes in the pad frame, m, row-major."""
+    pad_rot = _pad_rot(model, pad.pad_site)
+    lo, hi = [], []
+    for s in pad.site_ids:
+        assert model.site_type[s] == mujoco.mjtGeom.mjGEOM_BOX
+        half = np.abs(pad_rot.T @ _pad_rot(model, s)) @ model.site_size[s]
+        centre = (model.site_pos[s] - model.site_pos[pad.pad_site]) @ pad_rot
+        lo.append(centre - half)
+        hi.append(centre + half)
+    return np.array(lo), np.array(hi)
+
+
+def test_taxels_tile_the_pad_face_without_overlapping(model):
+    """Per pad: identical boxes (the one half_size of hand_device), no two overlapping, no gaps
+    between them, together covering the distal link's whole inner face past every edge, deep
+    enough into the link and out of it, centred on the face."""
+    for side in cell.SIDES:
+        for pad in cell.hand_device(model, side).pads:
+            where = f"{side} {pad.name}"
+            lo, hi = _taxel_boxes(model, pad)
+            np.testing.assert_allclose(hi - lo, np.tile(2 * pad.half_size, (len(lo), 1)), atol=1e-12)
+            np.testing.assert_allclose((lo + hi) / 2, pad.positions, atol=1e-12)
+            for i, j in itertools.combinations(range(len(lo)), 2):
+                overlap = np.minimum(hi[i], hi[j]) - np.maximum(lo[i], lo[j])
+                assert np.any(overlap <= 1e-9), (where, pad.site_ids[i], pad.site_ids[j], overlap)
+            # no gaps: the disjoint footprints add up to their bounding rectangle
+            area = np.prod((hi - lo)[:, :2], axis=1).sum()
+            box_lo, box_hi = lo.min(axis=0), hi.max(axis=0)
+            assert area == pytest.approx(np.prod((box_hi - box_lo)[:2]), rel=1e-9), where
+            face_lo, face_hi = _face_in_pad(model, pad)
+            assert face_hi[2] == pytest.approx(0.0, abs=1e-9), where  # the pad frame is on the face
+            assert np.all(box_lo[:2] <= face_lo[:2] - TAXEL_MARGIN_MIN_M), (where, box_lo, face_lo)
+            assert np.all(box_hi[:2] >= face_hi[:2] + TAXEL_MARGIN_MIN_M), (where, box_hi, face_hi)
+            assert np.all(lo[:, 2] <= -TAXEL_DEPTH_MIN_M) and np.all(hi[:, 2] >= TAXEL_DEPTH_MIN_M), where
+            # not through the link: a contact on its back face stays off the pad
+            assert np.all(lo[:, 2] > face_lo[2] + TAXEL_MARGIN_MIN_M), where
+
+
+#: where the cylinder (axis along the pad's width) touches the pad: (along, across, kind). ``along``
+#: is the fraction of the face's length from the distal joint to the tip; "face" cases touch with
+#: the cylinder's side at that line, "over_tip" with the cylinder beyond the tip, on the tip edge;
+#: ``across`` shifts it along its axis, as a fraction of the pad's half width (0: centred).
+CYL_CASES = (
+    (0.0, 0.0, "face"),  # on the edge at the distal joint
+    (0.2, 0.0, "face"),
+    (0.5, 0.0, "face"),
+    (0.8, 0.0, "face"),
+    (1.0, 0.0, "face"),  # on the tip edge
+    (1.0, 0.0, "over_tip"),  # beyond the tip, on the tip edge
+    (0.5, 0.5, "face"),  # shifted along its axis: its end on the pad, halfway to a side
+)
+
+
+def _press_cylinders(case: tuple[float, float, str]) -> list[dict]:
+    """Press one cylinder across each pad of both hands at once, as ``case`` places it.
+
+    Each cylinder (mocap, fixed) collides with its pad's geom only (an explicit contact pair with
+    the pad's contact parameters), so the proximal link cannot shield the pad's joint end and no
+    other finger shares the load. The hands start open at home with each cylinder touching its
+    pad; then every finger's references close ``CYL_PRESS_RAD`` further and the fingers press for
+    ``CYL_PRESS_S``. Returns per pad: side, finger, taxel sum, the pad geom's contact normal
+    force (mj_contactForce) and the contact points in the pad frame.
+    """
+    along, across, kind = case
+    probe = cell.build_cell()
+    spec = cell.cell_spec()
+    pads = [pad for side in cell.SIDES for pad in cell.hand_device(probe, side).pads]
+    for k, pad in enumerate(pads):
+        g = _pad_geom(probe, pad)
+        slide, spin, roll = probe.geom_friction[g]
+        body = spec.worldbody.add_body(name=f"press_cyl_{k}", mocap=True, pos=[0, 0, -1 - k])
+        body.add_geom(name=f"press_cyl_{k}", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                      size=[CYL_RADIUS_M, CYL_HALF_LENGTH_M, 0], contype=0, conaffinity=0)
+        spec.add_pair(geomname1=f"press_cyl_{k}", geomname2=probe.geom(g).name,
+                      condim=int(probe.geom_condim[g]), friction=[slide, slide, spin, roll, roll],
+                      solref=probe.geom_solref[g].tolist(), solimp=probe.geom_solimp[g].tolist())
+    model = spec.compile()
+    pads = [(side, pad) for side in cell.SIDES for pad in cell.hand_device(model, side).pads]
+    data = _at_home(model)
+    for k, (_, pad) in enumerate(pads):
+        face_lo, face_hi = _face_in_pad(model, pad)
+        x = face_lo[0] + along * (face_hi[0] - face_lo[0])
+        y = across * face_hi[1] + (CYL_HALF_LENGTH_M - face_hi[1] if across else 0.0)
+        if kind == "over_tip":
+            reach = 0.3 * CYL_RADIUS_M
+            centre = [face_hi[0] + reach, y, math.sqrt(CYL_RADIUS_M**2 - reach**2)]
+        else:
+            centre = [x, y, CYL_RADIUS_M]
+        rot = data.site_xmat[pad.pad_site].reshape(3, 3)
+        axes = np.column_stack([rot[:, 0], rot[:, 2], -rot[:, 1]])  # the cylinder's axis along the pad's y
+        mocap = model.body_mocapid[_id(model, mujoco.mjtObj.mjOBJ_BODY, f"press_cyl_{k}")]
+        data.mocap_pos[mocap] = data.site_xpos[pad.pad_site] + rot @ centre
+        data.mocap_quat[mocap] = _quat(axes)
+    for side in cell.SIDES:
+        hand = cell.hand_device(model, side)
+        for a, joint in zip(hand.actuator_ids, hand.actuator_joints, strict=True):
+            if joint.endswith(("_prox", "_dist")):
+                data.ctrl[a] = CYL_PRESS_RAD
+    _step_with_feedforward(model, data, CYL_PRESS_S)
+    mujoco.mj_forward(model, data)
+    out = []
+    for k, (side, pad) in enumerate(pads):
+        cyl = _id(model, mujoco.mjtObj.mjOBJ_GEOM, f"press_cyl_{k}")
+        g = _pad_geom(model, pad)
+        rot = data.site_xmat[pad.pad_site].reshape(3, 3)
+        normal, points, f = 0.0, [], np.zeros(6)
+        for i, c in enumerate(data.contact[:data.ncon]):
+            if {int(c.geom1), int(c.geom2)} == {cyl, g}:
+                mujoco.mj_contactForce(model, data, i, f)
+                normal += f[0]
+                points.append((c.pos - data.site_xpos[pad.pad_site]) @ rot)
+        out.append(dict(side=side, finger=pad.name, taxels=float(data.sensordata[list(pad.sensor_adr)].sum()),
+                        normal=normal, points=np.array(points).reshape(-1, 3), face=_face_in_pad(model, pad)))
+    return out
+
+
+@pytest.mark.parametrize("case", CYL_CASES, ids=[f"{k}-{a:g}-{c:g}" for a, c, k in CYL_CASES])
+def test_cylinder_pressed_across_a_pad_reads_its_contact_force(case):
+    """A cylinder lying across a flat pad (the cylindrical power grasp) touches it along a line, which
+    MuJoCo represents by contact points at the ends of the line: the pad's sides. The taxels must
+    cover those, and the pad's joint and tip edges, on every pad of both hands, wherever along the
+    pad the cylinder lies, and count each contact once."""
+    along, across, kind = case
+    for r in _press_cylinders(case):
+        where = (r["side"], r["finger"], r["points"].round(4).tolist())
+        (face_lo, face_hi), pts = r["face"], r["points"]
+        assert r["normal"] > CYL_TOUCH_MIN_N, where
+        assert r["taxels"] == pytest.approx(r["normal"], rel=CYL_SUM_REL_TOL), where
+        # the case touches the edges it is about
+        if kind == "face" and 0.0 < along < 1.0:  # lying on the face: MuJoCo's points at its sides
+            assert np.any(np.abs(pts[:, 1]) > face_hi[1] - EDGE_NEAR_M), where
+        if along == 1.0:
+            assert np.any(pts[:, 0] > face_hi[0] - EDGE_NEAR_M), where
+        if along == 0.0:
+            assert np.any(pts[:, 0] < face_lo[0] + JOINT_EDGE_NEAR_M), where
 
 
 # ------------------------------------------------------------------ camera
