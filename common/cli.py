@@ -18,6 +18,8 @@ SUBCOMMANDS: dict[str, str] = {
     "ps": "services.launcher.cli",
     "trace": "services.recorder.trace_cli",
     "guarded-move": "services.tools.guarded_move",
+    "primitives": "services.executor.cli",
+    "run": "services.executor.cli",
 }
 
 

@@ -155,3 +155,38 @@ def lockstep_ack(c: str, scope: str, member: str) -> str:
 def last_chunk(key: str) -> str:
     """Last ``/``-separated chunk of a key, e.g. a member name."""
     return str(key).rsplit("/", 1)[-1]
+
+
+# ------------------------------------------------------------------ executor (issue 3)
+#
+#    mp/{c}/executor/{s}/run                queryable RunRequest -> RunReply
+#    mp/{c}/executor/{s}/cancel             queryable CancelRequest -> CancelReply
+#    mp/{c}/executor/{s}/vocabulary         queryable -> Vocabulary
+#    mp/{c}/executor/{s}/feedback           PrimitiveFeedback stream
+#    mp/{c}/executor/{s}/result             PrimitiveResult
+#    mp/{c}/vocabulary/{s}                  liveliness: an executor offers the vocabulary of arm s
+
+
+def executor_run(c: str, side: str) -> str:
+    return f"{cell(c)}/executor/{side}/run"
+
+
+def executor_cancel(c: str, side: str) -> str:
+    return f"{cell(c)}/executor/{side}/cancel"
+
+
+def executor_vocabulary(c: str, side: str) -> str:
+    return f"{cell(c)}/executor/{side}/vocabulary"
+
+
+def executor_feedback(c: str, side: str) -> str:
+    return f"{cell(c)}/executor/{side}/feedback"
+
+
+def executor_result(c: str, side: str) -> str:
+    return f"{cell(c)}/executor/{side}/result"
+
+
+def vocabulary_token(c: str, side: str) -> str:
+    """Liveliness token of an executor's vocabulary; ``side`` may be ``*``."""
+    return f"{cell(c)}/vocabulary/{side}"

@@ -317,3 +317,73 @@ class HandCommand:
     targets: Floats = ()
     force_n: float = 0.0
     source: str = ""
+
+
+# ------------------------------------------------------------------ executor (issue 3)
+
+
+@message("mp.RunRequest")
+class RunRequest:
+    """Run one primitive.  ``params_json``: a JSON object of parameter values (own and common)."""
+    primitive: str
+    params_json: str = "{}"
+    execution_id: str = ""  # empty: the executor picks one
+
+
+@message("mp.RunReply")
+class RunReply:
+    """Accepted (with the execution id) or refused (with the reason: unknown, bad parameter, busy)."""
+    accepted: bool
+    execution_id: str
+    reason: str = ""
+    stamp_ns: int = 0  # sim time of the executor's last state when it answered
+
+
+@message("mp.PrimitiveFeedback")
+class PrimitiveFeedback:
+    """Progress of a running primitive, every few ticks."""
+    stamp_ns: int
+    tick: int
+    execution_id: str
+    primitive: str
+    phase: str
+    measurements: dict[str, float]
+
+
+@message("mp.PrimitiveResult")
+class PrimitiveResult:
+    """How a primitive ended.  ``outputs_json``: JSON object of its outputs (poses, sensor names)."""
+    stamp_ns: int
+    tick: int
+    execution_id: str
+    primitive: str
+    embodiment: str
+    event: str  # success | failure | timeout | preempted | primitive-specific
+    message: str
+    measurements: dict[str, float]
+    outputs_json: str
+    duration_s: float  # sim seconds from the first tick to the outcome
+    ticks: int
+
+
+@message("mp.CancelRequest")
+class CancelRequest:
+    execution_id: str = ""  # empty: whatever runs
+
+
+@message("mp.CancelReply")
+class CancelReply:
+    ok: bool
+    execution_id: str
+    message: str
+    stamp_ns: int = 0  # sim time of the executor's last state when the cancel arrived
+
+
+@message("mp.Vocabulary")
+class Vocabulary:
+    """The primitives of one embodiment; ``document_json``: one entry per primitive (see vocabulary.py)."""
+    embodiment: str
+    hand_kind: str
+    modules: tuple[str, ...]  # primitive modules registered
+    skipped: tuple[str, ...]  # "module: reason" of the modules that did not import
+    document_json: str

@@ -34,6 +34,9 @@ def sample_value(tp, i: int = 0):
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(sample_value(args[0], i + k) for k in range(3))
         return tuple(sample_value(a, i + k) for k, a in enumerate(args))
+    if origin is dict:
+        vt = typing.get_args(tp)[1]
+        return {f"k{i}": sample_value(vt, i), "other": sample_value(vt, i + 1)}
     values = {float: 0.1 + i / 7, int: 10**12 + i, bool: i % 2 == 0, str: f"s{i}",
               bytes: bytes([i % 256, 0, 255])}
     return values[tp]

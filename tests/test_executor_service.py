@@ -1,0 +1,249 @@
+"""The executor service over real Zenoh: sim, arm, hand and executor as subprocesses, lockstep clock.
+
+``mp run explore`` ends in contact with the table; a cancel stops the arm within 20 ms of sim
+time with the outcome ``preempted``; an unknown primitive, an out-of-range parameter, a
+malformed request and a busy arm are refused with reasons that name the problem; ``mp
+primitives`` lists the vocabulary.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from common import codec, keys
+from common.messages import (
+    ArmState,
+    CancelReply,
+    CancelRequest,
+    PrimitiveFeedback,
+    PrimitiveResult,
+    RunReply,
+    RunRequest,
+    TwistCommand,
+    Vocabulary,
+)
+from common.service import Bus
+from services.executor import vocabulary
+from tests.zenoh_helpers import ROOT, Service, peer, router, wait_alive
+
+CELL = "exec"
+SIDE = "right"
+EMBODIMENT = "torso/right"
+CANCEL_STOP_S = 0.020  # sim seconds from the cancel to a zero twist and a stopped hand
+STOP_PROGRESS_TOL_M = 1e-4  # the hand gains no more than this along the move once stopped
+SETTLE_TOL_M = 3e-3  # the arm servo's settling after a stop stays within this
+TABLE_Z_M = 0.75
+FINGER_REACH_M = 0.18  # the palm is at most this far above the table when the fingertips touch it
+#: Near the table: explore then takes a few sim seconds, not tens.
+APPROACH = [0.6, -0.35, 0.93, 0.0, 1.0, 0.0, 0.0]
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory):
+    """Router, lockstep sim with the right arm and hand, and the right executor; torn down with SIGINT."""
+    logs = tmp_path_factory.mktemp("exec_logs")
+    with router() as endpoint, peer(endpoint) as session:
+        services = [
+            Service("services.sim", ["--clock", "lockstep", "--wait-members", "2", "--scenario", "empty"],
+                    endpoint, CELL, logs),
+            Service("services.arm", ["--side", SIDE, "--clock", "lockstep"], endpoint, CELL, logs),
+            Service("services.hand", ["--side", SIDE, "--clock", "lockstep"], endpoint, CELL, logs),
+            Service("services.executor", ["--embodiment", EMBODIMENT], endpoint, CELL, logs),
+        ]
+        try:
+            for svc, name in zip(services[1:], ("arm-right", "hand-right", "executor-right"), strict=True):
+                assert wait_alive(session, keys.alive(CELL, name), 60), svc.log()
+            assert wait_alive(session, keys.vocabulary_token(CELL, SIDE), 10)
+            yield endpoint, session, services
+        finally:
+            codes = [svc.stop() for svc in reversed(services)]
+        assert codes[0] == 0, services[-1].log()  # the executor stopped cleanly on SIGINT
+        # the executor kept up with the drivers' lockstep barriers: it acked every tick it took part in
+        for svc in services[1:3]:
+            assert "executor-right" not in "".join(
+                line for line in svc.log().splitlines(keepends=True) if "no ack" in line), svc.log()
+
+
+class Follow:
+    """Collects an executor's feedback and results and the arm's states and twist commands."""
+
+    def __init__(self, session):
+        bus = Bus(session)
+        self.results: queue.Queue[PrimitiveResult] = queue.Queue()
+        self.feedback: list[PrimitiveFeedback] = []
+        self.states: dict[int, ArmState] = {}
+        self.twists: list[TwistCommand] = []
+        self.lock = threading.Lock()
+        self.subs = [
+            bus.subscribe(keys.executor_result(CELL, SIDE), PrimitiveResult,
+                          lambda m, _k: self.results.put(m)),
+            bus.subscribe(keys.executor_feedback(CELL, SIDE), PrimitiveFeedback, self._fb),
+            bus.subscribe(keys.arm_state(CELL, SIDE), ArmState, self._state),
+            bus.subscribe(keys.arm_cmd(CELL, SIDE, "twist"), TwistCommand, self._twist),
+        ]
+
+    def _fb(self, m, _k):
+        with self.lock:
+            self.feedback.append(m)
+
+    def _state(self, m, _k):
+        with self.lock:
+            self.states[m.stamp_ns] = m
+
+    def _twist(self, m, _k):
+        with self.lock:
+            self.twists.append(m)
+
+    def close(self):
+        for s in self.subs:
+            s.undeclare()
+
+
+def run_request(bus: Bus, primitive: str, **params) -> RunReply:
+    request = RunRequest(primitive=primitive, params_json=json.dumps(params))
+    return bus.query(keys.executor_run(CELL, SIDE), request, RunReply, timeout_s=10.0)
+
+
+def mp(endpoint: str, *args: str, timeout_s: float = 240.0) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MP_CONNECT": endpoint, "MP_CELL": CELL}
+    return subprocess.run([sys.executable, "-m", "common.cli", *args], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=timeout_s)
+
+
+def test_vocabulary_registers_what_imports_and_skips_the_rest():
+    """No bus: a module that does not import is skipped with its reason; both hands get the basic four."""
+    for name, kind in (("torso/right", "barrett"), ("torso/left", "sdh2")):
+        voc = vocabulary.build(vocabulary.embodiment_for(name), modules=("basic", "no_such_module"))
+        assert voc.modules == ("basic",) and voc.embodiment.hand_kind == kind
+        assert len(voc.skipped) == 1 and voc.skipped[0].startswith("no_such_module: ModuleNotFoundError")
+        doc = {e["name"]: e for e in voc.document()}
+        assert set(doc) == {"explore", "place", "release", "slide"}
+        slide = doc["slide"]
+        assert slide["implementation"] == "slide_force_band" and not slide["perceptual"]
+        assert {"name", "type", "unit", "default", "min", "max", "choices", "doc"} <= set(slide["params"][0])
+        assert {p["name"] for p in slide["common_params"]} == {"approach", "timeout_s"}
+        json.dumps(doc)  # the document travels as JSON
+    with pytest.raises(ValueError, match="unknown embodiment 'torso/middle'"):
+        vocabulary.embodiment_for("torso/middle")
+
+
+def test_mp_primitives_lists_the_vocabulary(cell):
+    endpoint, session, _ = cell
+    out = mp(endpoint, "primitives", "--json", timeout_s=60)
+    assert out.returncode == 0, out.stderr
+    (voc,) = json.loads(out.stdout)
+    assert voc["embodiment"] == EMBODIMENT and voc["hand_kind"] == "barrett"
+    assert "basic" in voc["modules"]
+    entries = {e["name"]: e for e in voc["document"]}
+    assert {"explore", "place", "release", "slide"} <= set(entries)
+    place = {p["name"]: p for p in entries["place"]["params"]}
+    assert place["force_threshold_n"]["default"] == 5.0 and place["force_threshold_n"]["unit"] == "N"
+    assert "contact" in entries["explore"]["events"] and "wrist_ft" in entries["place"]["requires"]
+    bus = Bus(session)
+    typed = bus.query(keys.executor_vocabulary(CELL, SIDE), None, Vocabulary)
+    assert typed.embodiment == EMBODIMENT
+    text = mp(endpoint, "primitives", "--embodiment", EMBODIMENT, timeout_s=60)
+    assert text.returncode == 0, text.stderr
+    assert "torso/right (barrett hand)" in text.stdout and "place  <- place_force_guarded" in text.stdout
+    assert "force_threshold_n = 5.0 N [0.2, 50.0]" in text.stdout
+    bad = mp(endpoint, "primitives", "--embodiment", "torso/middle", timeout_s=60)
+    assert bad.returncode == 2 and "not one of torso/right, torso/left" in bad.stderr
+
+
+def test_mp_run_explore_ends_in_contact(cell):
+    endpoint, session, _ = cell
+    out = mp(endpoint, "run", "explore", "--embodiment", EMBODIMENT,
+             "--param", f"approach={json.dumps(APPROACH)}", "--param", "velocity_m_s=0.01",
+             "--param", "direction=[0,0,-1]", "--timeout", "30", "--json")
+    assert out.returncode == 0, out.stdout + out.stderr
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["event"] == "contact" and result["primitive"] == "explore"
+    assert result["outputs"]["sensor"] == "wrist" or result["outputs"]["sensor"].startswith("tactile:")
+    z = result["outputs"]["contact_pose"][2]
+    assert TABLE_Z_M < z < TABLE_Z_M + FINGER_REACH_M
+    assert result["measurements"]["distance_m"] > 0.005 and result["duration_s"] > 0
+    # the human-readable form prints feedback lines and the event
+    out = mp(endpoint, "run", "explore", "--embodiment", EMBODIMENT, "--param", "direction=[0,0,1]",
+             "--param", "max_distance_m=0.01", "--param", "velocity_m_s=0.01", "--param", "tare=false")
+    assert out.returncode == 1, out.stdout + out.stderr  # no_contact is not a success
+    assert "event: no_contact" in out.stdout and "explore moving" in out.stdout
+
+
+def test_cancel_stops_the_arm_at_once_and_reports_preempted(cell):
+    _, session, _ = cell
+    bus = Bus(session)
+    follow = Follow(session)
+    try:
+        reply = run_request(bus, "explore", direction=[0, 0, 1], velocity_m_s=0.02, max_distance_m=0.15,
+                            timeout_s=60.0)
+        assert reply.accepted, reply.reason
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # until it has been moving for a while
+            with follow.lock:
+                if any(f.phase == "moving" and f.measurements.get("distance_m", 0) > 0.01
+                       for f in follow.feedback):
+                    break
+            time.sleep(0.02)
+        else:
+            pytest.fail("explore never got moving")
+        cancelled = bus.query(keys.executor_cancel(CELL, SIDE),
+                              CancelRequest(execution_id=reply.execution_id), CancelReply)
+        assert cancelled.ok, cancelled.message
+        result = follow.results.get(timeout=30)
+        assert result.event == "preempted" and result.execution_id == reply.execution_id
+        assert result.stamp_ns - cancelled.stamp_ns <= CANCEL_STOP_S * 1e9
+        time.sleep(0.5)
+        with follow.lock:
+            zero = [t for t in follow.twists if t.stamp_ns >= cancelled.stamp_ns and not any(t.twist)]
+            states = dict(follow.states)
+        assert zero and zero[0].stamp_ns - cancelled.stamp_ns <= CANCEL_STOP_S * 1e9
+        stamps = sorted(s for s in states if s >= cancelled.stamp_ns + CANCEL_STOP_S * 1e9)
+        assert len(stamps) > 5
+        # no further progress along the move (+z) from 20 ms after the cancel: the arm's servo only
+        # settles (its own dynamics: a sag of about a millimetre over the next 50 ms)
+        z_stop = states[stamps[0]].ee_pose[2]
+        assert max(states[s].ee_pose[2] for s in stamps) - z_stop < STOP_PROGRESS_TOL_M
+        assert min(states[s].ee_pose[2] for s in stamps) > z_stop - SETTLE_TOL_M
+        before = [states[s] for s in sorted(states) if s <= cancelled.stamp_ns][-10:]
+        span_s = (before[-1].stamp_ns - before[0].stamp_ns) * 1e-9
+        rise_m_s = (before[-1].ee_pose[2] - before[0].ee_pose[2]) / span_s
+        assert rise_m_s > 0.5 * 0.02  # it was moving up at (about) the commanded 20 mm/s until the cancel
+    finally:
+        follow.close()
+
+
+def test_bad_requests_are_refused_with_reasons(cell):
+    _, session, _ = cell
+    bus = Bus(session)
+    r = run_request(bus, "fly")
+    assert not r.accepted and "unknown primitive 'fly'" in r.reason and "explore" in r.reason
+    r = run_request(bus, "place", velocity_m_s=3.0)
+    assert not r.accepted and "velocity_m_s = 3.0 m/s is out of range" in r.reason
+    r = run_request(bus, "place", speed=1.0)
+    assert not r.accepted and "unknown parameter(s) ['speed']" in r.reason
+    r = bus.query(keys.executor_run(CELL, SIDE), RunRequest(primitive="place", params_json="[1, 2"), RunReply)
+    assert not r.accepted and "params_json is not JSON" in r.reason
+    for reply in session.get(keys.executor_run(CELL, SIDE), payload=b"{not json", timeout=10.0):
+        garbled = codec.decode(reply.ok.payload, RunReply)
+        assert not garbled.accepted and "malformed run request" in garbled.reason
+    nothing = bus.query(keys.executor_cancel(CELL, SIDE), CancelRequest(), CancelReply)
+    assert not nothing.ok and "nothing is running" in nothing.message
+    follow = Follow(session)
+    try:
+        first = run_request(bus, "explore", direction=[0, 0, 1], velocity_m_s=0.005, max_distance_m=0.05,
+                            timeout_s=30.0)
+        assert first.accepted, first.reason
+        busy = run_request(bus, "place")
+        assert not busy.accepted and "busy" in busy.reason and first.execution_id in busy.reason
+        assert bus.query(keys.executor_cancel(CELL, SIDE), CancelRequest(), CancelReply).ok
+        assert follow.results.get(timeout=30).event == "preempted"
+    finally:
+        follow.close()
