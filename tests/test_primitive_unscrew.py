@@ -1,0 +1,280 @@
+"""The unscrew primitive (Sec. 3.3.6, 3.4.2) on the real simulated cell, in the in-process harness.
+
+The bottle stands where its scenario puts it; in the chapter the left hand holds it while the right
+unscrews.  Here the test holds it instead, without a second primitive: it rebuilds the cell's model
+with a weld between the bottle and the world (its own World, in the test only), so the bottle
+neither turns nor slides away; the weld is compliant (MuJoCo's default softness), as a holding
+hand is.  The test reads the truth for the cap's pose, puts the right hand over the cap with a
+joint trajectory from an IK solved here with the arm driver's kinematics, and then runs
+the primitive, which sees only its ticks.  Judged on the truth: the cap free, more than 4 cm above
+its seat, between the fingers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from common.caps import BOTTLE_PREFIX, cap_instances
+from common.cell import cell_spec
+from common.messages import HandCommand
+from common.scenario import load_scenario
+from services.arm.kinematics import LIMIT_MARGIN_RAD, damped_pinv_solve
+from services.executor.harness import InProcessCell
+from services.executor.primitive import Commands, CommonParams, ParamError, Registry, make_params
+from services.executor.primitives.unscrew import (
+    UnscrewBarrett,
+    UnscrewEvent,
+    UnscrewParams,
+    UnscrewSdh2,
+)
+from services.sim.world import World
+
+#: Hand frame above the cap's origin (its seat on the neck) for the Barrett pinch: the fingertip
+#: pads (11-13 cm in front of the palm at the pre-pinch opening) then close on the cap's side.
+GRASP_HEIGHT_M = 0.125
+#: Yaw of the hand's x axis in the base frame at the grasp: the twists turn it by up to 45 deg
+#: further, a sweep in which this arm's wrist links stay clear of each other.
+GRASP_YAW_RAD = math.radians(120.0)
+#: Bent wrist (j6) the IK's null space leans toward, rad: the solution from home folds j6 so far that
+#: link 5 and link 7 touch.
+PREFERRED_J6_RAD = -1.2
+PRE_GRASP_LIFT_M = 0.06  # the hand comes down onto the grasp pose from this much above it
+IK_TOL = 1e-7  # pose error norm of the IK, m and rad mixed
+PLACE_TOL_M = 2e-3  # the hand reaches the grasp pose within this
+REMOVED_RISE_M = 0.04  # the cap counts as removed above this rise over its seat
+HELD_TOL_M = 0.02  # the removed cap's axis is this close to the hand's z axis (it is between the fingers)
+#: The chapter's extra approach noise (Sec. 3.4.2, Table 3.5), here across the pinch (along -hand x,
+#: away from the Barrett's fixed finger F3): the fingers close on the cap near their pads' edge.
+APPROACH_OFFSET_M = -0.015
+QUICK_TWIST_DEG = 60.0  # twist angle of the quick run
+JAMMED_LIMIT_NM = 0.02  # a torque limit the caps friction (0.06 N m on bottle 2) passes
+PLACE_FORCE_N = 2.0  # the hand came down over the cap without touching it
+#: Time constant (s) and damping ratio of the bottle's weld: MuJoCo's default, compliant like the hand
+#: that holds the bottle in the chapter (a weld as stiff as the cap's own makes the fingers slip more and
+#: drop the freed cap of bottle 5).
+WELD_SOLREF = (0.02, 1.0)
+
+
+# ------------------------------------------------------------------ the test's own cell
+
+
+def welded_cell(scenario: str, seed: int = 0) -> InProcessCell:
+    """The harness cell with the scenario's bottles welded to the world (they can neither turn nor slide)."""
+    cell = InProcessCell("empty", seed=seed)
+    spec = cell_spec("torso", load_scenario(scenario, seed=seed, cell="torso"))
+    for inst in cap_instances(spec.compile()):
+        weld = spec.add_equality()
+        weld.type = mujoco.mjtEq.mjEQ_WELD
+        weld.objtype = mujoco.mjtObj.mjOBJ_BODY
+        weld.name1, weld.name2 = BOTTLE_PREFIX + inst, "world"  # default relpose: as placed
+        weld.solref = WELD_SOLREF
+    cell.world = World(model=spec.compile(), scenario=scenario, seed=seed,
+                       control_period_ns=cell.world.control_period_ns)
+    cell.step()
+    return cell
+
+
+def cap_truth(cell: InProcessCell):
+    """(pose (7,) of the cap body, CapTruth) of the scenario's one cap."""
+    truth = cell.world.truth()
+    cap = truth.caps[0]
+    pose = next(o.pose for o in truth.objects if o.name == cap.name)
+    return np.array(pose), cap
+
+
+def down_rotation(yaw: float) -> np.ndarray:
+    """(3, 3) hand orientation for a top approach: hand z down, hand x at ``yaw`` in the base xy plane."""
+    x = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    z = np.array([0.0, 0.0, -1.0])
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def solve_ik(kin, q0, pos, rot, pref, iters: int = 300, k_null: float = 0.2) -> np.ndarray:
+    """Joint angles (7,) putting the hand at ``pos``/``rot``, leaning toward ``pref`` in the null space."""
+    q = np.array(q0, dtype=float)
+    lo, hi = kin.lower + 2 * LIMIT_MARGIN_RAD, kin.upper - 2 * LIMIT_MARGIN_RAD
+    for k in range(iters):
+        f = kin.frames(q)
+        err = np.concatenate([pos - f.hand_pos, f.hand_rot @ pin.log3(f.hand_rot.T @ rot)])
+        step = damped_pinv_solve(f.jacobian, err, 1e-3)
+        if k < iters // 2:  # lean toward pref first, then converge on the pose alone
+            step = step + (np.eye(7) - np.linalg.pinv(f.jacobian) @ f.jacobian) @ (k_null * (pref - q))
+        q = np.clip(q + step, lo, hi)
+    f = kin.frames(q)
+    err = np.concatenate([pos - f.hand_pos, f.hand_rot @ pin.log3(f.hand_rot.T @ rot)])
+    assert np.linalg.norm(err) < IK_TOL, f"no IK for {pos}: error {np.linalg.norm(err):.2e}"
+    return q
+
+
+def move_to(cell: InProcessCell, side: str, q: np.ndarray, max_s: float = 10.0) -> None:
+    cell.apply(side, Commands(trajectory=(tuple(float(v) for v in q),)))
+    cell.step()
+    for _ in range(int(max_s / cell.period_s)):
+        if cell.tick_of(side).arm.mode != "trajectory":
+            return
+        cell.step()
+
+
+def hand_over_cap(cell: InProcessCell, offset_m: float = 0.0, side: str = "right") -> np.ndarray:
+    """Put the hand in the pinch preshape over the cap (offset along hand x); returns the grasp position."""
+    cap_pose, _ = cap_truth(cell)
+    rot = down_rotation(GRASP_YAW_RAD)
+    target = cap_pose[:3] + np.array([0.0, 0.0, GRASP_HEIGHT_M]) + rot @ np.array([offset_m, 0.0, 0.0])
+    kin = cell.arms[side].kin
+    home = np.array(cell.tick_of(side).arm.q)
+    pref = home.copy()
+    pref[5] = PREFERRED_J6_RAD
+    q = solve_ik(kin, home, target, rot, pref)
+    q_above = solve_ik(kin, q, target + [0.0, 0.0, PRE_GRASP_LIFT_M], rot, pref)
+    aperture = UnscrewParams().release_aperture
+    cell.hand_command(side, HandCommand(stamp_ns=0, tick=0, mode="preshape", preshape="pinch",
+                                        aperture=aperture))
+    move_to(cell, side, q_above)
+    move_to(cell, side, q)
+    arm = cell.tick_of(side).arm
+    reached = np.array(arm.ee_pose[:3])
+    assert np.linalg.norm(reached - target) < PLACE_TOL_M, f"hand at {reached}, not over the cap at {target}"
+    assert np.linalg.norm(arm.wrench[:3]) < PLACE_FORCE_N, f"the hand hit something: wrench {arm.wrench}"
+    return target
+
+
+def unscrew(cell: InProcessCell, side: str = "right", timeout_s: float = 120.0, **values):
+    cls = UnscrewBarrett if side == "right" else UnscrewSdh2
+    prim = cls(make_params(UnscrewParams, values), CommonParams(timeout_s=timeout_s), cell.embodiment(side))
+    return cell.run(side, prim)
+
+
+def assert_cap_removed(cell: InProcessCell, run, side: str = "right") -> None:
+    assert run.outcome.event == "success", run.outcome
+    pose, cap = cap_truth(cell)
+    assert cap.free, cap
+    assert cap.rise_m > REMOVED_RISE_M, cap
+    hand = cell.tick_of(side)
+    p = np.array(hand.arm.ee_pose[:3])
+    z = _rot(hand.arm.ee_pose[3:])[:, 2]
+    off = pose[:3] - p
+    across = off - np.dot(off, z) * z
+    assert np.linalg.norm(across) < HELD_TOL_M, f"cap {np.linalg.norm(across) * 1e3:.1f} mm off the hand axis"
+    pinching = [f for f in hand.hand.fingers if f.in_contact]
+    assert len(pinching) >= 2, hand.hand.fingers
+
+
+def _rot(q) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+# ------------------------------------------------------------------ parameters and bad input
+
+
+def test_parameters_are_the_chapters():
+    p = make_params(UnscrewParams, {})
+    chapter = (p.grasping_fingers, p.finger_grasping_force_n, p.twist_angle_deg, p.pull_force_limit_n,
+               p.finger_min_distance_m, p.cap_removed_distance_m, p.reactive)
+    assert chapter == (2, 5.0, 30.0, 7.0, 0.012, 0.04, True)
+    with pytest.raises(ParamError, match=r"twist_angle_deg = 500 deg is out of range"):
+        make_params(UnscrewParams, {"twist_angle_deg": 500})
+    with pytest.raises(ParamError, match="pull_force_limit_n.*not a finite number"):
+        make_params(UnscrewParams, {"pull_force_limit_n": float("nan")})
+    with pytest.raises(ParamError, match="thread = 'up': not one of"):
+        make_params(UnscrewParams, {"thread": "up"})
+    reg_r, reg_l = Registry(), Registry()
+    reg_r.register(UnscrewBarrett)
+    reg_l.register(UnscrewSdh2)
+    assert UnscrewBarrett.name == UnscrewSdh2.name == "unscrew"
+    assert UnscrewEvent.CAP_LOST in UnscrewBarrett.events and UnscrewEvent.TORQUE_LIMIT in UnscrewSdh2.events
+
+
+def test_a_non_finite_state_is_a_clear_failure():
+    cell = InProcessCell("empty")
+    prim = UnscrewBarrett(UnscrewParams(), CommonParams(), cell.embodiment("right"))
+    tick = cell.tick_of("right")
+    prim.initialise(tick)
+    bad = dataclasses.replace(tick, arm=dataclasses.replace(tick.arm, wrench=(math.nan,) * 6))
+    out = prim.update(bad)
+    assert out.event == "failure" and "non-finite" in out.message
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_pinching_nothing_is_cap_lost_on_both_hands(side):
+    """No cap between the fingers: they close on each other, closer than FINGER_MIN_DISTANCE."""
+    cell = InProcessCell("empty")
+    run = unscrew(cell, side=side, timeout_s=10.0)
+    assert run.outcome.event == UnscrewEvent.CAP_LOST, run.outcome
+    seen = run.outcome.measurements
+    if "finger_distance_m" in seen:  # they met on their taxels
+        assert seen["finger_distance_m"] < UnscrewParams().finger_min_distance_m
+    else:  # they met edge to edge, off the taxels
+        assert seen["blocked_fingers"] == 2, seen
+    assert run.outcome.outputs["twist_moves"] == 0
+
+
+# ------------------------------------------------------------------ unscrewing
+
+
+def test_unscrews_the_cap_of_bottle_2_in_wide_twists():
+    """The quick run: 60 deg twists (half as many as the chapter's 30 deg, the same control law)."""
+    cell = welded_cell("bottle_2")
+    hand_over_cap(cell)
+    run = unscrew(cell, twist_angle_deg=QUICK_TWIST_DEG)
+    assert_cap_removed(cell, run)
+    turns = cap_truth(cell)[1].turns_to_free
+    # every twist turns the cap at most TWIST_ANGLE: at least turns * 360 / TWIST_ANGLE of them
+    assert run.outcome.outputs["twist_moves"] >= math.floor(turns * 360.0 / QUICK_TWIST_DEG)
+    assert run.outcome.measurements["elapsed_s"] > 0.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("bottle", ["bottle_1", "bottle_2", "bottle_5"])
+def test_unscrews_the_caps_of_three_bottles(bottle):
+    """The chapter's defaults (30 deg twists) on three bottles of Fig. 3.17."""
+    cell = welded_cell(bottle)
+    hand_over_cap(cell)
+    run = unscrew(cell, timeout_s=200.0)
+    assert_cap_removed(cell, run)
+    turns = cap_truth(cell)[1].turns_to_free
+    assert run.outcome.outputs["twist_moves"] >= math.floor(turns * 360.0 / 30.0)
+    out = run.outcome
+    print(f"{bottle}: {out.outputs['twist_moves']} twists, {out.measurements['elapsed_s']:.1f} s")
+
+
+@pytest.mark.slow
+def test_reactive_adaptation_recovers_a_misaligned_approach():
+    """1.5 cm off the cap (Table 3.5): the reactive version re-centres and still removes the cap.
+
+    The twist counts of both versions are printed (``-s``); the one without the adaptation is not
+    asserted to fail (the chapter's is 60 % successful), only to have made no correction.
+    """
+    runs = {}
+    for reactive in (True, False):
+        cell = welded_cell("bottle_2")
+        hand_over_cap(cell, offset_m=APPROACH_OFFSET_M)
+        runs[reactive] = (cell, unscrew(cell, timeout_s=120.0, reactive=reactive))
+        out = runs[reactive][1].outcome
+        print(f"reactive={reactive}: {out.event}, {dict(out.outputs)}")
+    cell, run = runs[True]
+    assert_cap_removed(cell, run)
+    # it found the misalignment from the fingertip contacts and moved most of the way onto the cap
+    assert run.outcome.outputs["correction_m"] > APPROACH_OFFSET_M / 2
+    assert runs[False][1].outcome.outputs["corrections"] == 0
+    assert runs[False][1].outcome.outputs["correction_m"] == 0.0
+
+
+def test_a_torque_limit_below_the_caps_friction_ends_in_torque_limit():
+    """UNSCREW_TORQUE_LIMIT under the thread friction (0.06 N m): each twist stops on it, then the event."""
+    cell = welded_cell("bottle_2")
+    hand_over_cap(cell)
+    limit = JAMMED_LIMIT_NM
+    run = unscrew(cell, unscrew_torque_limit_nm=limit, max_regrasps=2)
+    assert run.outcome.event == UnscrewEvent.TORQUE_LIMIT, run.outcome
+    assert run.outcome.measurements["torque_nm"] > limit
+    assert run.outcome.outputs["twist_moves"] == 2
+    assert cap_truth(cell)[1].angle_rad < math.radians(UnscrewParams().twist_angle_deg)  # stopped short
