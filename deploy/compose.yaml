@@ -115,6 +115,34 @@ services:
       <<: *health
       test: [CMD, mp, ps, --alive, hand-left]
 
+  executor-right:
+    <<: *service
+    # Runs primitives on the right arm and hand (issue 3); a commander in their lockstep scopes.
+    command: [python, -m, services.executor, --embodiment, torso/right, --period-ms, "${MP_PERIOD_MS:-4}"]
+    environment:
+      MP_CELL: ${MP_CELL:-cell0}
+      MP_CONNECT: ${MP_CONNECT:-tcp/router:7447}
+    depends_on:
+      arm-right: {condition: service_healthy}
+      hand-right: {condition: service_healthy}
+    healthcheck:
+      <<: *health
+      test: [CMD, mp, ps, --alive, executor-right]
+
+  executor-left:
+    <<: *service
+    # Runs primitives on the left arm and hand (issue 3); a commander in their lockstep scopes.
+    command: [python, -m, services.executor, --embodiment, torso/left, --period-ms, "${MP_PERIOD_MS:-4}"]
+    environment:
+      MP_CELL: ${MP_CELL:-cell0}
+      MP_CONNECT: ${MP_CONNECT:-tcp/router:7447}
+    depends_on:
+      arm-left: {condition: service_healthy}
+      hand-left: {condition: service_healthy}
+    healthcheck:
+      <<: *health
+      test: [CMD, mp, ps, --alive, executor-left]
+
   recorder:
     <<: *service
     # After the router only: it needs nothing else, and starts alongside the sim.

@@ -30,4 +30,6 @@ def test_demo_runs_the_cell_and_stops_on_the_table(clock):
     assert trace and (ROOT / trace.group(1)).exists()
     assert re.search(rf"mp/demo{clock}/arm/right/state\s+mp.ArmState\s+\d+", text)
     # every service the launcher started was stopped, cleanly
-    assert len(re.findall(r"stopped \(exited with code 0\)", text)) == 7, text[-4000:]
+    started = re.findall(r"launcher +\| (\S+) started \(pid", text)
+    assert len(started) >= 9, text[-4000:]  # router, sim, 2 arms, 2 hands, 2 executors, recorder
+    assert len(re.findall(r"stopped \(exited with code 0\)", text)) == len(started), text[-4000:]

@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     up = subprocess.Popen([*MP, "up", "-f", args.file, "--clock", args.clock], cwd=ROOT, env=env)
     code = 1
     try:
-        for name in ("sim", "arm-right", "hand-right", "recorder"):
+        for name in ("sim", "arm-right", "hand-right", "executor-right", "recorder"):
             if not wait_alive(name, 180):
                 print(f"demo: service {name} did not come up", file=sys.stderr)
                 return 1
