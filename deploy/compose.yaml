@@ -123,6 +123,7 @@ services:
       MP_CELL: ${MP_CELL:-cell0}
       MP_CONNECT: ${MP_CONNECT:-tcp/router:7447}
     depends_on:
+      router: {condition: service_healthy}
       arm-right: {condition: service_healthy}
       hand-right: {condition: service_healthy}
     healthcheck:
@@ -137,6 +138,7 @@ services:
       MP_CELL: ${MP_CELL:-cell0}
       MP_CONNECT: ${MP_CONNECT:-tcp/router:7447}
     depends_on:
+      router: {condition: service_healthy}
       arm-left: {condition: service_healthy}
       hand-left: {condition: service_healthy}
     healthcheck:

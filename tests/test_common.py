@@ -94,11 +94,32 @@ def test_config_rejects_unknown_mode():
         zenoh_config("server")
 
 
+def _acks_reach(barrier: TickBarrier, member: LockstepMember, deadline_s: float = 10.0) -> None:
+    """Ack tick 0 until the barrier has it.
+
+    The barrier seeing a member's token does not mean the member's session knows the barrier's
+    ack subscriber yet (that declaration travels the other way), and a put made before it does is
+    dropped: a first ack sent right after ``wait_members`` is lost on a loaded machine.  (In the
+    real protocol a member acks only a tick it received from the owner, which declared first.)
+    """
+    poll_s, barrier.timeout_s = barrier.timeout_s, 0.2
+    try:
+        deadline = time.monotonic() + deadline_s
+        while True:
+            member.ack(0, 0)
+            if barrier.wait(0, {member.name}) == []:
+                return
+            assert time.monotonic() < deadline, f"no ack of {member.name} reached the barrier"
+    finally:
+        barrier.timeout_s = poll_s
+
+
 def test_barrier_waits_for_members_and_forgets_dead_ones(router_endpoint):
     with peer(router_endpoint) as owner_s, peer(router_endpoint) as member_s:
         barrier = TickBarrier(owner_s, "t", "sim", timeout_s=0.5)
         member = LockstepMember(member_s, "t", "sim", "drv")
         assert barrier.wait_members(1, 5.0)
+        _acks_reach(barrier, member)
         # Not acked: wait() times out and names the member.
         assert barrier.wait(1) == ["drv"]
         # Acked from another thread while we wait.
@@ -123,6 +144,7 @@ def test_barrier_waits_only_for_the_members_it_is_told(router_endpoint):
         barrier = TickBarrier(owner_s, "t", "arm/right", timeout_s=3.0)
         early = LockstepMember(member_s, "t", "arm/right", "early")
         assert barrier.wait_members(1, 5.0)
+        _acks_reach(barrier, early)
         before = barrier.members
         late = LockstepMember(member_s, "t", "arm/right", "late")
         assert barrier.wait_members(2, 5.0)
@@ -143,6 +165,7 @@ def test_barrier_waits_for_the_commands_an_ack_announces(router_endpoint):
         barrier = TickBarrier(owner_s, "t", "hand/left", timeout_s=0.3)
         member = LockstepMember(member_s, "t", "hand/left", "cmdr")
         assert barrier.wait_members(1, 5.0)
+        _acks_reach(barrier, member)
         member.ack(9, 0, sent=1)
         assert barrier.wait(9) == ["cmdr"]  # acked, but its command has not arrived
         barrier.timeout_s = 5.0

@@ -372,7 +372,10 @@ class HandDriver:
         f.in_contact = f.force > self.params.contact_threshold_n
         f.history.append((stamp_ns, f.closure))
         window_ns = int(self.params.block_window_s * 1e9)
-        while f.history and stamp_ns - f.history[0][0] > window_ns:
+        # keep the newest sample at or before the window's start, so that the motion is judged over
+        # at least the whole window: in realtime a loaded driver drops stale states, and a gap longer
+        # than the window would otherwise leave one sample, no motion, and a moving finger "blocked"
+        while len(f.history) > 1 and stamp_ns - f.history[1][0] >= window_ns:
             f.history.popleft()
         f.blocked = self._is_blocked(f, stamp_ns)
 
@@ -475,7 +478,11 @@ class HandDriver:
             # the impact may leave the finger pressing harder than a touch: ease off, never chase
             touch = max(p.touch_force_n, f.force_target)
             if f.force > touch:
-                f.r = self._lead_clip(f, f.r - self._force_rate(f) * (f.force - touch) * dt)
+                # ...but never below where it stopped (r = closure pushes no more): the easing shows
+                # only once the sim applies it, and a late command (a loaded driver, a slow bus)
+                # would otherwise let the force of one impact wind r down and the finger drift open
+                eased = self._lead_clip(f, f.r - self._force_rate(f) * (f.force - touch) * dt)
+                f.r = max(eased, min(f.r, f.closure))
         elif f.phase == "squeeze":
             rate = self._force_rate(f)
             lead = min(0.5, max(p.max_lead, 3.0 * f.force_target / self._gain[f.name]))

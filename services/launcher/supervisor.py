@@ -266,8 +266,11 @@ class Supervisor:
         if path is None:
             return
         tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
-        text = json.dumps(self.snapshot(), indent=2) + "\n"
+        # Snapshot under the lock: service threads write concurrently, and a snapshot taken before
+        # another thread's change but written after it would put an older state (a pid None of a
+        # service that has since started) back into the file.  Lock order: _state_lock, then _cv.
         with self._state_lock:
+            text = json.dumps(self.snapshot(), indent=2) + "\n"
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
                 tmp.write_text(text)
