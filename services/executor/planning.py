@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import threading
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -372,8 +373,16 @@ def _ompl():
 
 
 def planner_backend() -> str:
-    """``"ompl-bkpiece1"`` when the ``ompl`` package is importable, else ``"rrt-connect"``."""
-    return "ompl-bkpiece1" if _ompl() is not None else "rrt-connect"
+    """The default backend: the seeded RRT-Connect, or OMPL's BKPIECE1 with ``MP_PLANNER=ompl-bkpiece1``.
+
+    RRT-Connect is the default because it is deterministic (seeded, no wall-clock budget), so lockstep
+    runs repeat.  OMPL's BKPIECE1 is wall-clock bounded and randomly seeded, and in
+    ``test_local_minimum_at_a_box_is_recovered_by_the_planner`` its executed path met the box in
+    about one run of three (a 122 N collision stop): opt-in until that is understood.
+    """
+    if os.environ.get("MP_PLANNER") == "ompl-bkpiece1" and _ompl() is not None:
+        return "ompl-bkpiece1"
+    return "rrt-connect"
 
 
 def _plan_ompl(collision: CollisionModel, q0: np.ndarray, q1: np.ndarray, lo: np.ndarray, hi: np.ndarray,
