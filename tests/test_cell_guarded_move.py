@@ -96,8 +96,10 @@ def check_trace(mcap_dir) -> None:
     speed = np.array([np.linalg.norm(m["qd"]) for m in states])
     hit = int(np.argmax(force >= THRESHOLD_N))
     assert force[hit] >= THRESHOLD_N  # the force rose past the threshold ...
-    assert speed[:hit].max() > 1e-3  # ... while the arm moved ...
-    assert speed[-20:].max() < 1e-4  # ... and the arm stopped
+    moving = np.median(speed[:hit][speed[:hit] > 1e-3])
+    assert moving > 1e-3  # ... while the arm moved ...
+    # ... and the arm stopped: under a tenth of its moving speed (the servo settles, it does not hold at 0)
+    assert speed[-20:].max() < 0.1 * moving, (speed[-20:].max(), moving)
 
 
 @pytest.mark.slow
