@@ -31,7 +31,7 @@ import time
 import zenoh
 
 from common import codec, keys
-from common.messages import TickAck
+from common.messages import ClockTick, TickAck
 
 NS = 1_000_000_000
 
@@ -50,6 +50,36 @@ def s_to_ns(seconds: float) -> int:
 
 def ns_to_s(ns: int) -> float:
     return ns / NS
+
+
+def wait_period_ns(session: zenoh.Session, cell: str, timeout_s: float = 60.0) -> int:
+    """The cell's control period, read from the first ``ClockTick`` on ``keys.clock(cell)``.
+
+    Services that do not own the clock (the executors) take the period from it rather than from a
+    flag that could disagree with the sim's (or a real cell's) clock.
+
+    Raises:
+        TimeoutError: no valid tick within ``timeout_s`` wall seconds (no clock in the cell).
+    """
+    got: list[int] = []
+    ready = threading.Event()
+
+    def on_tick(sample: zenoh.Sample) -> None:
+        try:
+            period = codec.decode(sample.payload, ClockTick).period_ns
+        except codec.CodecError:
+            return
+        if period > 0 and not ready.is_set():
+            got.append(period)
+            ready.set()
+
+    sub = session.declare_subscriber(keys.clock(cell), on_tick)
+    try:
+        if not ready.wait(timeout_s):
+            raise TimeoutError(f"no clock tick on {keys.clock(cell)} within {timeout_s} s: is the sim up?")
+    finally:
+        sub.undeclare()
+    return got[0]
 
 
 class TickBarrier:

@@ -167,6 +167,11 @@ def last_chunk(key: str) -> str:
 #    mp/{c}/vocabulary/{s}                  liveliness: an executor offers the vocabulary of arm s
 
 
+def executor_all(c: str, side: str = "*") -> str:
+    """Everything of the executor of arm ``side`` (``*``: every executor), e.g. to record it."""
+    return f"{cell(c)}/executor/{side}/*"
+
+
 def executor_run(c: str, side: str) -> str:
     return f"{cell(c)}/executor/{side}/run"
 

@@ -20,6 +20,7 @@ it).  File format (validated by :data:`FILE_SCHEMA`)::
         name: cylinder           # instance name (default: the kind); bodies obj_<name>, cap_<name>
         region: table            # table | table_left | table_right | box (default table)
         yaw: 0.5                 # rad, fixed; default: drawn uniformly
+        held: false              # true: welded where it stands, as in a holder (default false)
 
 Regions come from the cell's custom numerics ``table_top`` = [x_min, x_max, y_min, y_max, z_top]
 and ``table_reach`` = [x_min, x_max, y_min, y_max] (:class:`Table`): ``table`` is the reach,
@@ -132,6 +133,7 @@ FILE_SCHEMA: dict = {
                     "name": {"type": "string", "pattern": INSTANCE_RE.pattern},
                     "region": {"enum": list(REGIONS)},
                     "yaw": _NUM,
+                    "held": {"type": "boolean"},
                 },
             },
         },
@@ -188,6 +190,8 @@ class Scenario:
         regions: (instance, region) of every placement: the constraint it was drawn under.
         clearance: m, the clearance the poses respect.
         description: the file's description.
+        held: instances welded to the world where they stand (``held: true``): a fixture in place
+            of the hand that holds a bottle in Sec. 3.4.2, so that one arm can unscrew alone.
     """
     name: str
     seed: int
@@ -197,6 +201,7 @@ class Scenario:
     regions: tuple[tuple[str, str], ...] = ()
     clearance: float = 0.01
     description: str = ""
+    held: tuple[str, ...] = ()
 
     def region(self, instance: str) -> str:
         """The region ``instance`` was drawn in (``table``, ``table_left``, ``table_right``, ``box``)."""
@@ -678,7 +683,8 @@ def draw_scenario(doc: dict, name: str, seed: int, table: Table,
     placements = tuple(Placement(inst, kind, poses[inst]) for inst, kind, _, _ in objs)
     return Scenario(name=name, seed=int(seed), placements=placements, box=box, target_area=target,
                     regions=tuple((inst, region) for inst, _, region, _ in objs), clearance=clearance,
-                    description=doc["description"])
+                    description=doc["description"],
+                    held=tuple(inst for inst, _, _, obj in objs if obj.get("held", False)))
 
 
 def _drop_into_box(drawer: _Drawer, box: BoxFixture, objs: list[tuple[str, str, dict]],
@@ -833,6 +839,31 @@ def add_objects(spec: mujoco.MjSpec, scenario: Scenario) -> None:
         frame = spec.worldbody.add_frame(pos=list(pose[:3]), quat=list(pose[3:]))
         spec.attach(child, frame=frame, prefix=f"{inst}/")
         _rename(spec, inst)
+    for inst in scenario.held:
+        if inst not in seen:
+            raise ValueError(f"held object {inst!r} is not one of the scenario's objects {sorted(seen)}")
+        _hold(spec, inst)
+
+
+#: Time constant (s) and damping ratio of a held object's weld: MuJoCo's default softness, compliant
+#: like the hand that holds the bottle in Sec. 3.4.2 (a stiff weld makes the fingers slip more on the cap).
+HOLD_SOLREF = (0.02, 1.0)
+
+
+def _hold(spec: mujoco.MjSpec, inst: str) -> None:
+    """Weld ``obj_<inst>`` to the world at its placed pose (the weld's default relative pose)."""
+    weld = spec.add_equality()
+    weld.type = mujoco.mjtEq.mjEQ_WELD
+    weld.objtype = mujoco.mjtObj.mjOBJ_BODY
+    weld.name1, weld.name2 = OBJECT_PREFIX + inst, "world"
+    weld.name = f"{inst}/held"
+    weld.solref = HOLD_SOLREF
+    # anchor at the body's origin, relative pose from the reference configuration (zero quaternion),
+    # torque scale 1: a new equality's data is a joint polynomial's default (0 1 0 ...), which as a
+    # weld's anchor would hold the body about a point 1 m away
+    data = np.zeros(len(weld.data))
+    data[10] = 1.0
+    weld.data = data
 
 
 def object_bodies(model: mujoco.MjModel) -> list[str]:

@@ -118,7 +118,7 @@ services:
   executor-right:
     <<: *service
     # Runs primitives on the right arm and hand (issue 3); a commander in their lockstep scopes.
-    command: [python, -m, services.executor, --embodiment, torso/right, --period-ms, "${MP_PERIOD_MS:-4}"]
+    command: [python, -m, services.executor, --embodiment, torso/right]  # period: from the clock
     environment:
       MP_CELL: ${MP_CELL:-cell0}
       MP_CONNECT: ${MP_CONNECT:-tcp/router:7447}
@@ -133,7 +133,7 @@ services:
   executor-left:
     <<: *service
     # Runs primitives on the left arm and hand (issue 3); a commander in their lockstep scopes.
-    command: [python, -m, services.executor, --embodiment, torso/left, --period-ms, "${MP_PERIOD_MS:-4}"]
+    command: [python, -m, services.executor, --embodiment, torso/left]  # period: from the clock
     environment:
       MP_CELL: ${MP_CELL:-cell0}
       MP_CONNECT: ${MP_CONNECT:-tcp/router:7447}

@@ -76,7 +76,10 @@
               <body name="link5" pos="0 0 0.2">
                 <joint name="j5" class="pa10_small" axis="0 0 1" range="-255 255" actuatorfrcrange="-30 30"/>
                 <inertial pos="0 0 0.15" mass="3.45" diaginertia="0.0247 0.0247 0.0043"/>
-                <geom name="link5_geom" type="capsule" size="0.045" fromto="0 0 0.03 0 0 0.21"/>
+                <!-- the forearm tube ends short of the wrist housing (a fork on the real arm): bent past
+                     109 deg a longer tube met the flange, and the controllers' wrists do bend that far;
+                     now W1 folds to 140 deg before the palm touches it -->
+                <geom name="link5_geom" type="capsule" size="0.045" fromto="0 0 0.03 0 0 0.14"/>
                 <geom name="link5_wrist" class="pa10_dark" type="cylinder" size="0.05 0.055" pos="0 0 0.28"
                       zaxis="0 1 0"/>
 

@@ -39,8 +39,8 @@
     <numeric name="head_rgbd_intrinsics" data="640 480 609.2755 609.2755 319.5 239.5"/>
     <!-- initial configurations (rad): hands pointing down 0.25 m above the table at (0.6, -+0.35),
          clear of the camera's view of table_reach; the two arms are mirror images -->
-    <numeric name="right_home_q" data="-1.938 -1.246 1.726 1.82 1.286 -1.793 0.558"/>
-    <numeric name="left_home_q" data="1.938 -1.246 -1.726 1.82 -1.286 -1.793 -0.558"/>
+    <numeric name="right_home_q" data="-1.875 -0.764 1.547 1.557 0.764 -1.544 0.312"/>
+    <numeric name="left_home_q" data="1.875 -0.764 -1.547 1.557 -0.764 -1.544 -0.312"/>
   </custom>
 
   <worldbody>
@@ -52,24 +52,27 @@
          upside down (S1 axis vertical, the arm hanging from the shoulder), and the head -->
     <body name="torso">
       <geom name="torso_base" type="box" size="0.25 0.3 0.05" pos="-0.2 0 0.05" material="torso_mat"/>
-      <geom name="torso_column" type="box" size="0.1 0.12 0.6" pos="-0.2 0 0.7" material="torso_mat"/>
-      <geom name="torso_chest" type="box" size="0.11 0.17 0.18" pos="-0.17 0 1.42" material="torso_mat"/>
-      <geom name="torso_shoulders" type="box" size="0.11 0.3 0.04" pos="-0.04 0 1.59" material="torso_mat"/>
-      <geom name="torso_neck" type="cylinder" size="0.04 0.06" pos="-0.06 0 1.69" material="torso_mat"/>
-      <body name="head" pos="0.0 0 1.8">
+      <geom name="torso_column" type="box" size="0.1 0.12 0.75" pos="-0.2 0 0.85" material="torso_mat"/>
+      <geom name="torso_chest" type="box" size="0.11 0.17 0.18" pos="-0.17 0 1.72" material="torso_mat"/>
+      <geom name="torso_shoulders" type="box" size="0.11 0.3 0.04" pos="-0.04 0 1.89" material="torso_mat"/>
+      <geom name="torso_neck" type="cylinder" size="0.04 0.06" pos="-0.06 0 1.99" material="torso_mat"/>
+      <body name="head" pos="0.0 0 2.1">
         <geom name="head_geom" type="box" size="0.07 0.14 0.05" material="torso_mat"/>
         <!-- Kinect-like RGB-D camera on the head's face, looking down at the centre of
              table_reach (0.5, 0, 0.75): 640 x 480, fovy 43 deg -->
-        <camera name="head_rgbd" pos="0.09 0 0.02" xyaxes="0 -1 0 0.9338 0 0.3578" fovy="43"
+        <camera name="head_rgbd" pos="0.09 0 0.02" xyaxes="0 -1 0 0.958 0 0.2867" fovy="43"
                 resolution="640 480"/>
       </body>
     </body>
 
-    <!-- arm mounts: the PA-10 base flange under each shoulder bracket, base z pointing down -->
-    <body name="right_mount" pos="0.05 -0.2 1.55" quat="0 1 0 0">
+    <!-- arm mounts: the PA-10 base flange under each shoulder bracket, base z pointing down.  The
+         shoulders stand 1.1 m above the table: top grasps over all of table_reach (at any yaw, the
+         hand 0.13 to 0.25 m above the table) keep the shoulder, elbow and wrist pitch 23 deg or more from their limits
+         in nine of ten poses.  0.3 m lower, lifts at x = 0.4 m folded the elbow onto its limit. -->
+    <body name="right_mount" pos="0.05 -0.2 1.85" quat="0 1 0 0">
       <attach model="pa10" body="base" prefix="right_"/>
     </body>
-    <body name="left_mount" pos="0.05 0.2 1.55" quat="0 1 0 0">
+    <body name="left_mount" pos="0.05 0.2 1.85" quat="0 1 0 0">
       <attach model="pa10" body="base" prefix="left_"/>
     </body>
 

@@ -307,6 +307,36 @@ def test_box_is_fixed_with_walls_and_floor():
     assert np.allclose(data.xpos[box], scenario.box.pose[:3])
 
 
+HELD_PUSH_N = 5.0  # sideways push on a bottle, N (a hand's nudge)
+HELD_TOL_M = 0.002  # a held bottle gives no more than this to the push (the weld is compliant)
+FREE_MIN_M = 0.01  # a free one is pushed at least this far
+
+
+@pytest.mark.parametrize("name, held", [("held_bottle_2", True), ("bottle_2", False)])
+def test_a_held_object_stays_where_it_stands_a_free_one_is_pushed(name, held):
+    scenario = load_scenario(name, 0)
+    assert scenario.held == (("bottle_2",) if held else ())
+    model, data, caps = _cell(scenario)
+    _step(model, data, caps, 0.2)
+    body = _body(model, "obj_bottle_2")
+    before = data.xpos[body].copy()
+
+    def push(d):
+        d.xfrc_applied[body] = (HELD_PUSH_N, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    _step(model, data, caps, 0.5, push)
+    moved = float(np.linalg.norm(data.xpos[body] - before))
+    assert (moved < HELD_TOL_M) if held else (moved > FREE_MIN_M), f"{name}: moved {moved:.4f} m"
+
+
+def test_held_names_an_object_of_the_scenario():
+    scenario = load_scenario("bottle_2", 0)
+    bad = Scenario(name="x", seed=0, placements=scenario.placements, held=("no_such",))
+    spec = mujoco.MjSpec()
+    with pytest.raises(ValueError, match="held object 'no_such' is not one of the scenario's objects"):
+        add_objects(spec, bad)
+
+
 # ------------------------------------------------------------------ screw caps
 
 

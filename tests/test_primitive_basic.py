@@ -262,26 +262,43 @@ def test_release_backs_off_while_the_fingers_push_on_the_surface(side):
 # ------------------------------------------------------------------ slide
 
 
-@pytest.mark.slow  # about 30 s of wall time on a shared 2-core machine
-def test_slide_keeps_the_force_in_band_while_moving_the_block():
+#: Slide start per side: (x of the palm past the block's centre, palm height, extra hand travel), m.  The
+#: pressing finger is the one the hook preshape leaves open: the Barrett's F3, straight down 14.4 cm
+#: below the palm at hand x -4.3 cm; the SDH2's thumb F2, its tip 16.9 cm below the palm at hand x
+#: -8.3 cm (open, it leans back 20 deg).  Both tips start about 6 mm above the block.  The extra travel:
+#: the finger bends before the block moves (1-1.5 cm on both), and the SDH2's thumb, pressing at the
+#: lower end of the band, creeps about 8 % on the block while sliding.
+SLIDE_START = {"right": (0.05, 0.945, 0.02), "left": (0.085, 0.97, 0.04)}
+#: The hand comes down onto the slide's start from this much above it (the SDH2's open thumb would
+#: otherwise sweep the block away on a slanted approach from home).
+SLIDE_ABOVE_M = 0.04
+
+
+@pytest.mark.slow  # about 30 s of wall time per side on a shared 2-core machine
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_slide_keeps_the_force_in_band_while_moving_the_block(side):
     cell = InProcessCell("grasp_wood_block")
     before, _ = block_pose(cell)
-    q = cell.tick_of("right").arm.ee_pose[3:]
-    # F3 (at hand -x, straight down in the hook preshape) above the block's centre
-    start = (before[0] + 0.05, before[1], 0.945)
-    target = [start[0] + SLIDE_M + 0.02, start[1], start[2]]  # +2 cm: the finger bends before the block moves
-    prim = registry("right").create("slide", {"approach": [*start, *q], "target_position": target,
-                                              "aperture": 0.3, "target_velocity_m_s": 0.01,
-                                              "timeout_s": 40.0},
-                                    cell.embodiment("right"))
-    run = cell.run("right", prim)
+    q = cell.tick_of(side).arm.ee_pose[3:]
+    # the hook's open finger (hand -x, pointing down) above the block's centre; slide along base +x
+    past, height, extra = SLIDE_START[side]
+    start = (before[0] + past, before[1], height)
+    target = [start[0] + SLIDE_M + extra, start[1], start[2]]
+    go_to(cell, side, (*start[:2], start[2] + SLIDE_ABOVE_M, *q))
+    prim = registry(side).create("slide", {"approach": [*start, *q], "target_position": target,
+                                           "aperture": 0.3, "target_velocity_m_s": 0.01,
+                                           "timeout_s": 40.0},
+                                 cell.embodiment(side))
+    run = cell.run(side, prim)
     assert run.outcome.event == "success", run.outcome
     sliding = [t for t, p in zip(run.ticks, run.phases, strict=True) if p == "sliding"]
     fn = np.array([t.arm.wrench_base[2] for t in sliding])
     assert fn.size > 1000
     share = float(np.mean((fn >= 5.0) & (fn <= 9.0)))
-    assert share >= BAND_SHARE, f"only {share:.1%} of the samples in [5, 9] N"
     after, _ = block_pose(cell)
+    print(f"{side}: {share:.1%} of {fn.size} sliding samples in [5, 9] N, the block moved "
+          f"{after[0] - before[0]:.3f} m, {run.ticks[-1].stamp_ns * 1e-9:.1f} s sim")
+    assert share >= BAND_SHARE, f"only {share:.1%} of the samples in [5, 9] N"
     assert after[0] - before[0] >= SLIDE_M, f"the block moved {after[0] - before[0]:.3f} m"
     assert abs(after[2] - before[2]) < 0.005  # slid on the table, not lifted or pushed into it
     assert np.linalg.norm(np.array(run.ticks[-1].arm.ee_pose[:2]) - target[:2]) <= 0.002 + 1e-4

@@ -64,8 +64,15 @@ def yaw_of(q) -> float:
 
 
 def approach(cell: InProcessCell, scenario: str, side: str, offset_m: float = 0.0,
-             offset_y_m: float = 0.0) -> None:
-    """Top approach above the object (truth), offset along the hand x and y (m); elongated objects across."""
+             offset_y_m: float = 0.0, offset_base_m=(0.0, 0.0, 0.0), rot_error=None,
+             max_residual_m: float | None = 10 * SERVO_TOL_M) -> float:
+    """Top approach above the object (truth), offset along the hand x and y (m); elongated objects across.
+
+    ``offset_base_m`` (3,) adds a base-frame position error and ``rot_error`` (3, 3) an orientation
+    error in the hand frame (the approach's rotation becomes ``rot @ rot_error``), for the chapter's
+    perturbed approach vectors.  Returns the servo's residual (m), asserted below ``max_residual_m``
+    unless that is None.
+    """
     obj = cell.world.truth().objects[0]
     r0 = _quat_to_rot(*cell.tick_of(side).arm.ee_pose[3:])
     yaw = 0.0
@@ -75,7 +82,13 @@ def approach(cell: InProcessCell, scenario: str, side: str, offset_m: float = 0.
     rot = rz @ r0
     height = TOP_M[scenario] + FINGER_LENGTH_M[side] + CLEARANCE_M
     target = np.array(obj.pose[:3]) + [0, 0, height] + offset_m * rot[:, 0] + offset_y_m * rot[:, 1]
-    assert servo(cell, side, target, rot) < 10 * SERVO_TOL_M
+    target = target + np.asarray(offset_base_m, dtype=float)
+    if rot_error is not None:
+        rot = rot @ np.asarray(rot_error, dtype=float)
+    residual = servo(cell, side, target, rot)
+    if max_residual_m is not None:
+        assert residual < max_residual_m, residual
+    return residual
 
 
 def lift_relative_motion(cell: InProcessCell, side: str) -> tuple[float, float]:
@@ -87,9 +100,19 @@ def lift_relative_motion(cell: InProcessCell, side: str) -> tuple[float, float]:
 
 
 def run_grasp(scenario: str, side: str = "right", offset_m: float = 0.0, cls=Grasp, seed: int = 0,
-              offset_y_m: float = 0.0, **values):
+              offset_y_m: float = 0.0, approach_error=None, **values):
+    """A fresh cell, the hand servoed to the approach, then the primitive run to its outcome.
+
+    ``approach_error``: None, or ``(offset_base_m (3,), rot_error (3, 3))`` passed to :func:`approach`
+    (the servo's residual is then not asserted: a perturbed approach may be blocked by the object).
+    """
     cell = InProcessCell(scenario, seed=seed)
-    approach(cell, scenario, side, offset_m, offset_y_m)
+    if approach_error is None:
+        approach(cell, scenario, side, offset_m, offset_y_m)
+    else:
+        offset_base_m, rot_error = approach_error
+        approach(cell, scenario, side, offset_m, offset_y_m, offset_base_m=offset_base_m, rot_error=rot_error,
+                 max_residual_m=None)
     prim = cls(make_params(cls.Params, values), CommonParams(timeout_s=60.0), cell.embodiment(side))
     run = cell.run(side, prim)
     return cell, run

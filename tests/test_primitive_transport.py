@@ -402,3 +402,22 @@ def test_a_non_finite_arm_state_stops_it_with_the_field_named():
     bad = dataclasses.replace(tick, arm=dataclasses.replace(tick.arm, wrench=nan_wrench))
     outcome = prim.update(bad)
     assert outcome.event == "failure" and "ArmState.wrench is not finite" in outcome.message
+
+
+def test_a_plan_out_of_a_local_minimum_keeps_the_velocity_limit():
+    """With limits the field runs the leg; stuck at a box, the plan goes with joint bounds that keep them."""
+    limit = 0.04
+    box = {"type": "box", "center": [0.6, -0.2, 0.9], "half_size": [0.05, 0.05, 0.15]}
+    cell = InProcessCell("empty")
+    target = _offset_target(cell, "right", (0.0, 0.3, 0.0))
+    rec = Recorder(cell, "right")
+    prim, run = _run(cell, "right", {"target": target, "obstacles": [box], "stall_time_s": 0.5,
+                                     "velocity_limits": [limit] * 3 + [0.4] * 3, "timeout_s": 60.0}, rec)
+    assert run.outcome.event == "success", run.outcome
+    assert run.phases[0] == "online" and "executing" in run.phases
+    sent = [c for c in run.commands if c.trajectory is not None]
+    assert sent and sent[0].trajectory_max_velocity  # the path went with its joint bounds
+    axes = np.abs(np.diff(np.array(rec.positions), axis=0)) / cell.period_s  # (n, 3) per base axis
+    assert axes.max() <= limit * (1 + SPEED_OVERSHOOT) + SPEED_NOISE_M_S, f"max {axes.max():.4f} m/s"
+    assert axes.max() > 0.5 * limit  # the bound is not a crawl
+    _assert_at(cell, "right", target)

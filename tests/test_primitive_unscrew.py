@@ -1,13 +1,13 @@
 """The unscrew primitive (Sec. 3.3.6, 3.4.2) on the real simulated cell, in the in-process harness.
 
 The bottle stands where its scenario puts it; in the chapter the left hand holds it while the right
-unscrews.  Here the test holds it instead, without a second primitive: it rebuilds the cell's model
-with a weld between the bottle and the world (its own World, in the test only), so the bottle
-neither turns nor slides away; the weld is compliant (MuJoCo's default softness), as a holding
-hand is.  The test reads the truth for the cap's pose, puts the right hand over the cap with a
-joint trajectory from an IK solved here with the arm driver's kinematics, and then runs
-the primitive, which sees only its ticks.  Judged on the truth: the cap free, more than 4 cm above
-its seat, between the fingers.
+unscrews.  Here a fixture holds it instead, without a second primitive: the ``held_bottle_N``
+scenarios weld the bottle to the world where it stands (``held: true``), so it neither turns nor
+slides away; the weld is compliant (MuJoCo's default softness), as a holding hand is.  The test
+reads the truth for the cap's pose, puts one hand (the right Barrett-like or the left SDH2-like)
+over the cap with a joint trajectory from an IK solved here with the arm driver's
+kinematics, and then runs the primitive, which sees only its ticks.  Judged on the truth: the cap
+free, more than 4 cm above its seat, between the fingers.
 """
 
 from __future__ import annotations
@@ -15,32 +15,34 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from common.caps import BOTTLE_PREFIX, cap_instances
-from common.cell import cell_spec
 from common.messages import HandCommand
-from common.scenario import load_scenario
 from services.arm.kinematics import LIMIT_MARGIN_RAD, damped_pinv_solve
 from services.executor.harness import InProcessCell
 from services.executor.primitive import Commands, CommonParams, ParamError, Registry, make_params
 from services.executor.primitives.unscrew import (
+    FINGERS_CENTRE,
     UnscrewBarrett,
     UnscrewEvent,
     UnscrewParams,
     UnscrewSdh2,
 )
-from services.sim.world import World
+from services.hand.hands import KIND_OF_SIDE
 
-#: Hand frame above the cap's origin (its seat on the neck) for the Barrett pinch: the fingertip
-#: pads (11-13 cm in front of the palm at the pre-pinch opening) then close on the cap's side.
-GRASP_HEIGHT_M = 0.125
-#: Yaw of the hand's x axis in the base frame at the grasp: the twists turn it by up to 45 deg
-#: further, a sweep in which this arm's wrist links stay clear of each other.
-GRASP_YAW_RAD = math.radians(120.0)
+#: Hand frame above the cap's origin (its seat on the neck) per side.  Barrett (right) pinch: the
+#: fingertip pads (11-13 cm in front of the palm at the pre-pinch opening) then close on the cap's side.
+#: SDH2 (left) pinch: its fingers are longer and close on a cap of 28-42 mm leaning inward, so the
+#: inner edge of the fingertips (17.3 cm in front of the palm) touches first; at 16.7 cm it meets the
+#: cap's side 4 mm below the seat (at 14.5 cm the fingertips grip the bottle's shoulder, at 17.8 cm
+#: they land on the cap's top).
+GRASP_HEIGHT_M = {"right": 0.125, "left": 0.167}
+#: Yaw of the hand's x axis in the base frame at the grasp, per side: the twists turn it (counter-
+#: clockwise seen from above) by up to 45 deg further, a sweep in which the arm's wrist links stay
+#: clear of each other.
+GRASP_YAW_RAD = {"right": math.radians(120.0), "left": math.radians(-120.0)}
 #: Bent wrist (j6) the IK's null space leans toward, rad: the solution from home folds j6 so far that
 #: link 5 and link 7 touch.
 PREFERRED_J6_RAD = -1.2
@@ -55,28 +57,15 @@ APPROACH_OFFSET_M = -0.015
 QUICK_TWIST_DEG = 60.0  # twist angle of the quick run
 JAMMED_LIMIT_NM = 0.02  # a torque limit the caps friction (0.06 N m on bottle 2) passes
 PLACE_FORCE_N = 2.0  # the hand came down over the cap without touching it
-#: Time constant (s) and damping ratio of the bottle's weld: MuJoCo's default, compliant like the hand
-#: that holds the bottle in the chapter (a weld as stiff as the cap's own makes the fingers slip more and
-#: drop the freed cap of bottle 5).
-WELD_SOLREF = (0.02, 1.0)
 
 
 # ------------------------------------------------------------------ the test's own cell
 
 
 def welded_cell(scenario: str, seed: int = 0) -> InProcessCell:
-    """The harness cell with the scenario's bottles welded to the world (they can neither turn nor slide)."""
-    cell = InProcessCell("empty", seed=seed)
-    spec = cell_spec("torso", load_scenario(scenario, seed=seed, cell="torso"))
-    for inst in cap_instances(spec.compile()):
-        weld = spec.add_equality()
-        weld.type = mujoco.mjtEq.mjEQ_WELD
-        weld.objtype = mujoco.mjtObj.mjOBJ_BODY
-        weld.name1, weld.name2 = BOTTLE_PREFIX + inst, "world"  # default relpose: as placed
-        weld.solref = WELD_SOLREF
-    cell.world = World(model=spec.compile(), scenario=scenario, seed=seed,
-                       control_period_ns=cell.world.control_period_ns)
-    cell.step()
+    """The harness cell of ``held_<scenario>``: its bottle welded where it stands (no turning, no sliding)."""
+    cell = InProcessCell(f"held_{scenario}", seed=seed)
+    assert cell.world.scenario == f"held_{scenario}"
     return cell
 
 
@@ -121,11 +110,15 @@ def move_to(cell: InProcessCell, side: str, q: np.ndarray, max_s: float = 10.0) 
         cell.step()
 
 
-def hand_over_cap(cell: InProcessCell, offset_m: float = 0.0, side: str = "right") -> np.ndarray:
-    """Put the hand in the pinch preshape over the cap (offset along hand x); returns the grasp position."""
+def hand_over_cap(cell: InProcessCell, offset_m: float = 0.0, side: str = "right",
+                  height_m: float | None = None) -> np.ndarray:
+    """Put the hand in the pinch preshape over the cap, the middle of its pinching fingers on the cap's
+    axis (then offset along hand x); returns the grasp position (of the hand frame)."""
     cap_pose, _ = cap_truth(cell)
-    rot = down_rotation(GRASP_YAW_RAD)
-    target = cap_pose[:3] + np.array([0.0, 0.0, GRASP_HEIGHT_M]) + rot @ np.array([offset_m, 0.0, 0.0])
+    rot = down_rotation(GRASP_YAW_RAD[side])
+    centre = np.array([*FINGERS_CENTRE[(KIND_OF_SIDE[side], "pinch")], 0.0])
+    height = GRASP_HEIGHT_M[side] if height_m is None else height_m
+    target = cap_pose[:3] + np.array([0.0, 0.0, height]) + rot @ (np.array([offset_m, 0.0, 0.0]) - centre)
     kin = cell.arms[side].kin
     home = np.array(cell.tick_of(side).arm.q)
     pref = home.copy()
@@ -156,8 +149,10 @@ def assert_cap_removed(cell: InProcessCell, run, side: str = "right") -> None:
     assert cap.free, cap
     assert cap.rise_m > REMOVED_RISE_M, cap
     hand = cell.tick_of(side)
-    p = np.array(hand.arm.ee_pose[:3])
-    z = _rot(hand.arm.ee_pose[3:])[:, 2]
+    rot = _rot(hand.arm.ee_pose[3:])
+    # the middle of the pinching fingers (the SDH2's is off its hand frame's origin)
+    p = np.array(hand.arm.ee_pose[:3]) + rot @ np.array([*FINGERS_CENTRE[(KIND_OF_SIDE[side], "pinch")], 0.0])
+    z = rot[:, 2]
     off = pose[:3] - p
     across = off - np.dot(off, z) * z
     assert np.linalg.norm(across) < HELD_TOL_M, f"cap {np.linalg.norm(across) * 1e3:.1f} mm off the hand axis"
@@ -220,30 +215,34 @@ def test_pinching_nothing_is_cap_lost_on_both_hands(side):
 # ------------------------------------------------------------------ unscrewing
 
 
-def test_unscrews_the_cap_of_bottle_2_in_wide_twists():
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_unscrews_the_cap_of_bottle_2_in_wide_twists(side):
     """The quick run: 60 deg twists (half as many as the chapter's 30 deg, the same control law)."""
     cell = welded_cell("bottle_2")
-    hand_over_cap(cell)
-    run = unscrew(cell, twist_angle_deg=QUICK_TWIST_DEG)
-    assert_cap_removed(cell, run)
+    hand_over_cap(cell, side=side)
+    run = unscrew(cell, side=side, twist_angle_deg=QUICK_TWIST_DEG)
+    assert_cap_removed(cell, run, side=side)
     turns = cap_truth(cell)[1].turns_to_free
     # every twist turns the cap at most TWIST_ANGLE: at least turns * 360 / TWIST_ANGLE of them
     assert run.outcome.outputs["twist_moves"] >= math.floor(turns * 360.0 / QUICK_TWIST_DEG)
     assert run.outcome.measurements["elapsed_s"] > 0.0
+    out = run.outcome
+    print(f"{side}: {out.outputs['twist_moves']} twists, {out.measurements['elapsed_s']:.1f} s")
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("side", ["right", "left"])
 @pytest.mark.parametrize("bottle", ["bottle_1", "bottle_2", "bottle_5"])
-def test_unscrews_the_caps_of_three_bottles(bottle):
+def test_unscrews_the_caps_of_three_bottles(bottle, side):
     """The chapter's defaults (30 deg twists) on three bottles of Fig. 3.17."""
     cell = welded_cell(bottle)
-    hand_over_cap(cell)
-    run = unscrew(cell, timeout_s=200.0)
-    assert_cap_removed(cell, run)
+    hand_over_cap(cell, side=side)
+    run = unscrew(cell, side=side, timeout_s=200.0)
+    assert_cap_removed(cell, run, side=side)
     turns = cap_truth(cell)[1].turns_to_free
     assert run.outcome.outputs["twist_moves"] >= math.floor(turns * 360.0 / 30.0)
     out = run.outcome
-    print(f"{bottle}: {out.outputs['twist_moves']} twists, {out.measurements['elapsed_s']:.1f} s")
+    print(f"{side} {bottle}: {out.outputs['twist_moves']} twists, {out.measurements['elapsed_s']:.1f} s")
 
 
 @pytest.mark.slow

@@ -9,12 +9,16 @@ vocabulary token ``keys.vocabulary_token(cell, side)``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import threading
+import time
 
 import zenoh
 
 import common.log
+from common import keys
+from common.clock import ns_to_s, wait_period_ns
 from common.config import add_common_args, config_from_args
 from common.service import alive, stop_event
 from services.executor import vocabulary
@@ -24,7 +28,10 @@ from services.executor.service import ExecutorService
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m services.executor", description=__doc__.split("\n\n")[0])
     p.add_argument("--embodiment", required=True, help="torso/right | torso/left")
-    p.add_argument("--period-ms", type=float, default=2.0, help="control period of the cell, ms")
+    p.add_argument("--period-ms", type=float, default=0.0,
+                   help="control period of the cell, ms (default 0: read it from the cell's clock)")
+    p.add_argument("--clock-wait-s", type=float, default=120.0,
+                   help="wall seconds to wait for the cell's clock when --period-ms is 0")
     p.add_argument("--feedback-every", type=int, default=25, help="ticks between two feedback messages")
     add_common_args(p)
     return p
@@ -33,17 +40,44 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     p = parser()
     args = p.parse_args(argv)
-    if not (args.period_ms > 0 and args.feedback_every > 0):
-        p.error("--period-ms and --feedback-every must be positive")
+    if not (args.period_ms >= 0 and args.feedback_every > 0 and args.clock_wait_s > 0):
+        p.error("--period-ms must be >= 0, --feedback-every and --clock-wait-s positive")
     try:
-        emb = vocabulary.embodiment_for(args.embodiment, args.cell, args.period_ms * 1e-3)
+        emb = vocabulary.embodiment_for(args.embodiment, args.cell, args.period_ms * 1e-3 or 1e-3)
     except ValueError as e:
         p.error(str(e))
     name = f"executor-{emb.side}"
     log = common.log.setup(name, args.log_level)
     stop = stop_event()
+    with zenoh.open(config_from_args(args)) as session:
+        if args.period_ms == 0:
+            period_ns = clock_period_ns(session, args.cell, args.clock_wait_s, stop)
+            if period_ns is None:
+                log.error("no clock tick on %s within %.0f s: is the sim (or the cell's clock) up?",
+                          keys.clock(args.cell), args.clock_wait_s)
+                return 0 if stop.is_set() else 1
+            emb = dataclasses.replace(emb, period_s=ns_to_s(period_ns))
+        log.info("control period %.3f ms", emb.period_s * 1e3)
+        serve(session, args, emb, name, log, stop)
+    log.info("stopped")
+    return 0
+
+
+def clock_period_ns(session: zenoh.Session, cell: str, wait_s: float, stop: threading.Event) -> int | None:
+    """The cell clock's period, waiting up to ``wait_s`` wall seconds; None on timeout or stop."""
+    deadline = time.monotonic() + wait_s
+    while not stop.is_set() and time.monotonic() < deadline:
+        try:
+            return wait_period_ns(session, cell, min(1.0, max(deadline - time.monotonic(), 0.01)))
+        except TimeoutError:
+            continue
+    return None
+
+
+def serve(session: zenoh.Session, args: argparse.Namespace, emb, name: str, log, stop) -> None:
+    """Build the vocabulary for the embodiment and serve it until ``stop``."""
     voc = vocabulary.build(emb)
-    with zenoh.open(config_from_args(args)) as session, alive(session, args.cell, name):
+    with alive(session, args.cell, name):
         service = ExecutorService(session, args.cell, voc, log, feedback_every=args.feedback_every)
         worker = threading.Thread(target=service.run, args=(stop,), name=f"{name}-tick", daemon=True)
         worker.start()
@@ -53,8 +87,6 @@ def main(argv: list[str] | None = None) -> int:
             pass
         worker.join(timeout=5.0)
         service.close()
-    log.info("stopped")
-    return 0
 
 
 if __name__ == "__main__":

@@ -73,8 +73,10 @@ class InProcessCell:
                                                         qd=tuple(cmd.joint_velocity), source=source))
         if cmd.trajectory is not None:
             waypoints = tuple(tuple(w) for w in cmd.trajectory)
-            arm.set_trajectory(JointTrajectoryCommand(stamp_ns=stamp, tick=tick, waypoints=waypoints,
-                                                      source=source))
+            arm.set_trajectory(JointTrajectoryCommand(
+                stamp_ns=stamp, tick=tick, waypoints=waypoints,
+                max_velocity=tuple(cmd.trajectory_max_velocity),
+                max_acceleration=tuple(cmd.trajectory_max_acceleration), source=source))
         if cmd.hand is not None:
             self.hands[side].set_command(dataclasses.replace(cmd.hand, stamp_ns=stamp, tick=tick))
 

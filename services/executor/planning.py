@@ -332,30 +332,101 @@ def _ik_descent(kin: ArmKinematics, pos: np.ndarray, rot: np.ndarray, q: np.ndar
     return None
 
 
+#: Seeds near the current configuration the IK tries after it (normal, rad): the redundant arm has
+#: many solutions, and the one the descent from the current configuration finds may just touch
+#: itself (link 5 on link 7) where a neighbour of it is free.
+NEAR_SEEDS = 8
+NEAR_SEED_SIGMA_RAD = 0.3
+
+
 def solve_ik(kin: ArmKinematics, pos: np.ndarray, rot: np.ndarray, q_seed: np.ndarray,
              collision: CollisionModel | None = None, restarts: int = 12,
              rng: np.random.Generator | None = None) -> np.ndarray:
     """A joint configuration (7,) rad putting the hand frame at (``pos`` (3,) m, ``rot`` (3, 3)).
 
-    Tries from ``q_seed`` first (the nearest solution), then from random configurations.
+    Tries from ``q_seed`` first, then from :data:`NEAR_SEEDS` seeds around it, then from random
+    configurations; of the collision-free solutions of the first of these rounds that has any, the
+    nearest to ``q_seed`` (max-norm) is returned: a far one would make the planner cross the workspace.
 
     Raises:
         PlanningError: no collision-free solution inside the joint bounds.
     """
     rng = rng or np.random.default_rng(0)
     lo, hi = plan_bounds(kin)
-    seeds = [np.clip(np.asarray(q_seed, float), lo, hi)]
-    seeds += [rng.uniform(lo, hi) for _ in range(restarts)]
+    seed0 = np.clip(np.asarray(q_seed, float), lo, hi)
+    rounds = [[seed0],
+              [np.clip(seed0 + rng.normal(0.0, NEAR_SEED_SIGMA_RAD, seed0.shape), lo, hi)
+               for _ in range(NEAR_SEEDS)],
+              [rng.uniform(lo, hi) for _ in range(restarts)]]
     found_in_collision = False
-    for seed in seeds:
-        q = _ik_descent(kin, pos, rot, seed, lo, hi)
-        if q is None:
-            continue
-        if collision is None or not collision.in_collision(q):
-            return q
-        found_in_collision = True
+    for seeds in rounds:
+        free = []
+        for seed in seeds:
+            q = _ik_descent(kin, pos, rot, seed, lo, hi)
+            if q is None:
+                continue
+            if collision is None or not collision.in_collision(q):
+                free.append(q)
+            else:
+                found_in_collision = True
+        if free:
+            return min(free, key=lambda q: float(np.max(np.abs(q - seed0))))
     why = "every solution found collides" if found_in_collision else "no solution within the joint limits"
     raise PlanningError(f"inverse kinematics for the hand at {np.round(pos, 4).tolist()} m: {why}")
+
+
+# ------------------------------------------------------------------ Cartesian limits on a joint path
+
+
+#: The acceleration bound leaves this share of the limit to the term J' qd it does not bound.
+ACC_SHARE = 0.8
+#: The velocity bound aims at this share of the limit: the driver's tracking feedback (5/s on the
+#: position error) adds joint speed off the segment's direction, up to a tenth of the bound, and the
+#: hand went 30 % over a 0.04 m/s limit with the full bound (the share was measured, not derived).
+VEL_SHARE = 0.7
+
+
+def joint_bounds_for_cartesian_limits(kin: ArmKinematics, path: Sequence[Sequence[float]],
+                                      velocity_limits: np.ndarray | None,
+                                      acceleration_limits: np.ndarray | None) -> tuple[float, float]:
+    """Uniform joint speed and acceleration bounds that keep the hand within per-axis Cartesian limits.
+
+    The driver times each segment of the path from rest to rest with phase synchronisation: the joints
+    move along the segment's direction ``u = dq / max|dq|`` and the leading joint's speed is at most the
+    bound ``w``, so the hand's velocity along base axis ``i`` is at most ``w * |J_i u|`` (``J`` the
+    (6, 7) hand Jacobian, linear rows first).  ``w = min limit_i / |J_i u|`` over configurations
+    sampled along every segment (each :data:`CHECK_STEP_RAD`) keeps every limited axis within its limit
+    on the whole path, less what the driver's tracking adds (hence :data:`VEL_SHARE`); the same bound
+    on the acceleration keeps ``J qdd`` within :data:`ACC_SHARE` of the acceleration limits.
+
+    Args:
+        kin: the arm's kinematics.
+        path: (k, 7) joint waypoints, rad, the start first.
+        velocity_limits: (6,) m/s and rad/s per base axis (0: none), or None.
+        acceleration_limits: (6,) m/s^2 and rad/s^2 (0: none), or None.
+
+    Returns:
+        (w_velocity rad/s, w_acceleration rad/s^2); ``inf`` where no limit applies.
+    """
+    gain = np.zeros(6)  # largest |J_i u| met along the path, per axis
+    for a, b in zip(path, path[1:], strict=False):
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        span = float(np.max(np.abs(b - a)))
+        if span == 0.0:
+            continue
+        u = (b - a) / span
+        n = max(1, math.ceil(span / CHECK_STEP_RAD))
+        for k in range(n + 1):
+            gain = np.maximum(gain, np.abs(kin.frames(a + (b - a) * (k / n)).jacobian @ u))
+
+    def bound(limits: np.ndarray | None, share: float) -> float:
+        if limits is None:
+            return math.inf
+        lim = np.asarray(limits, dtype=float)
+        on = (lim > 0) & (gain > 1e-9)
+        return float(np.min(share * lim[on] / gain[on])) if on.any() else math.inf
+
+    return bound(velocity_limits, VEL_SHARE), bound(acceleration_limits, ACC_SHARE)
 
 
 # ------------------------------------------------------------------ planners
@@ -441,6 +512,21 @@ def _branch(tree: list[tuple[np.ndarray, int]], i: int) -> list[np.ndarray]:
     return out
 
 
+#: Share of RRT-Connect's samples drawn near the straight segment start-goal (normal, this sigma, rad):
+#: uniform samples alone find paths that swing the arm through the whole workspace around a box
+#: a short detour clears; the rest stay uniform, so that far detours remain possible.
+LOCAL_SAMPLE_SHARE = 0.7
+LOCAL_SAMPLE_SIGMA_RAD = 0.5
+
+
+def _sample(q0: np.ndarray, q1: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+            rng: np.random.Generator) -> np.ndarray:
+    if rng.random() < LOCAL_SAMPLE_SHARE:
+        near = q0 + (q1 - q0) * rng.random() + rng.normal(0.0, LOCAL_SAMPLE_SIGMA_RAD, q0.shape)
+        return np.clip(near, lo, hi)
+    return rng.uniform(lo, hi)
+
+
 def rrt_connect(collision: CollisionModel, q0: np.ndarray, q1: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                 rng: np.random.Generator, max_samples: int = 3000,
                 step: float = RRT_STEP_RAD) -> list[np.ndarray] | None:
@@ -450,7 +536,7 @@ def rrt_connect(collision: CollisionModel, q0: np.ndarray, q1: np.ndarray, lo: n
     for _ in range(max_samples):
         if collision.cancel.is_set():
             return None
-        i, _ = _extend(a, rng.uniform(lo, hi), collision, step)
+        i, _ = _extend(a, _sample(q0, q1, lo, hi, rng), collision, step)
         if i >= 0:
             while True:  # connect: grow b toward the new node until it gets there or is blocked
                 j, reached = _extend(b, a[i][0], collision, step)
@@ -463,17 +549,38 @@ def rrt_connect(collision: CollisionModel, q0: np.ndarray, q1: np.ndarray, lo: n
     return None
 
 
+#: Spacing (rad, max-norm) of the points the shortcutting may join: a sampler's vertices alone
+#: (0.3-0.4 rad apart) leave detours between them that no vertex-to-vertex shortcut removes.
+SHORTCUT_SPACING_RAD = 0.15
+
+
+def _densify(path: list[np.ndarray], spacing: float = SHORTCUT_SPACING_RAD) -> list[np.ndarray]:
+    out = [path[0]]
+    for a, b in zip(path, path[1:], strict=False):
+        n = max(1, math.ceil(float(np.max(np.abs(b - a))) / spacing))
+        out += [a + (b - a) * (k / n) for k in range(1, n + 1)]
+    return out
+
+
 def shortcut(path: list[np.ndarray], collision: CollisionModel, rng: np.random.Generator,
-             tries: int = 60) -> list[np.ndarray]:
-    """Remove detours: replace sub-paths by straight segments where these are collision-free."""
-    path = list(path)
+             tries: int = 120) -> list[np.ndarray]:
+    """Remove detours: join random points of the (densified) path by free straight segments, then keep
+    only the vertices a greedy walk needs (from each kept one, the farthest it sees directly)."""
+    path = _densify(list(path))
     for _ in range(tries):
         if len(path) <= 2:
             break
         i, j = sorted(rng.choice(len(path), size=2, replace=False))
         if j - i >= 2 and collision.segment_free(path[i], path[j]):
-            path = path[:i + 1] + path[j:]
-    return path
+            path = path[:i + 1] + _densify([path[i], path[j]])[1:-1] + path[j:]
+    kept, i = [path[0]], 0
+    while i < len(path) - 1:
+        j = len(path) - 1
+        while j > i + 1 and not collision.segment_free(path[i], path[j]):
+            j -= 1
+        kept.append(path[j])
+        i = j
+    return kept
 
 
 @dataclasses.dataclass(frozen=True)

@@ -173,6 +173,9 @@ class Commands:
     twist_frame: str = "base"  # "base" | "hand"
     joint_velocity: tuple[float, ...] | None = None
     trajectory: tuple[tuple[float, ...], ...] | None = None  # joint waypoints (rad), sent once
+    #: (7,) rad/s and rad/s^2 bounds of that trajectory; empty: the driver's own
+    trajectory_max_velocity: tuple[float, ...] = ()
+    trajectory_max_acceleration: tuple[float, ...] = ()
     hand: HandCommand | None = None  # sent when not None (a new hand command)
     tare: bool = False  # re-zero the wrist wrench before the next tick (e.g. an object now held)
 

@@ -353,7 +353,9 @@ class ExecutorService:
             arm_sent += 1
         if cmd.trajectory is not None:
             self.bus.put(self._keys["trajectory"], JointTrajectoryCommand(
-                stamp_ns=stamp, tick=n, waypoints=tuple(tuple(w) for w in cmd.trajectory), source=src))
+                stamp_ns=stamp, tick=n, waypoints=tuple(tuple(w) for w in cmd.trajectory),
+                max_velocity=tuple(cmd.trajectory_max_velocity),
+                max_acceleration=tuple(cmd.trajectory_max_acceleration), source=src))
             arm_sent += 1
         if cmd.hand is not None:
             self.bus.put(self._keys["hand"],

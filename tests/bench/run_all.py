@@ -14,6 +14,8 @@ BENCHES = [
     ("simulation (physics, camera)", "tests.bench.bench_sim"),
     ("distributed cell (lockstep rate, realtime latency)", "tests.bench.bench_cell"),
     ("recorder", "services.recorder.bench"),
+    ("manipulation primitives (lockstep rate per primitive, robust vs naive grasp)",
+     "tests.bench.bench_primitives"),
 ]
 
 

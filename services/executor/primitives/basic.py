@@ -468,6 +468,8 @@ class SlideParams:
 
 #: Sim seconds given to the hand to take the preshape before pressing.
 PRESHAPE_S = 0.6
+#: Where in the force band (0 LOWER .. 1 UPPER) a press or an easing-off of the slide ends.
+SLIDE_REENTRY = 0.5
 
 
 class Slide(ServoPrimitive):
@@ -475,8 +477,15 @@ class Slide(ServoPrimitive):
 
     With F_n the wrist force along SURFACE_NORMAL: in (LOWER, UPPER) move towards the target in the
     surface plane at TARGET_VELOCITY; at or below LOWER press along -n at CONTACT_VELOCITY; at or
-    above UPPER ease off along +n.  ``success`` when the hand is within ``position_tol_m`` of the
-    target in the surface plane (measurements: the share of in-band samples while sliding).
+    above UPPER ease off along +n.  A press or an easing-off, once started, goes on to the middle of
+    the band (:data:`SLIDE_REENTRY`) before the hand moves on: stopping right at the threshold it
+    crossed leaves F_n resting on that threshold, about half of the samples outside the band,
+    whenever the press does not overshoot.  Measured on the wood block at CONTACT_VELOCITY 5 mm/s:
+    the Barrett's straight finger (29 N/mm) overshoots LOWER to about 8 N and stays in the band by
+    luck; the SDH2's thumb (16 N/mm, leaning back 20 deg in the hook preshape) stops within 0.2 N
+    of LOWER and its drag while sliding bends it back, unloading it further.  ``success`` when the
+    hand is within ``position_tol_m`` of the target in the surface plane (measurements: the share
+    of in-band samples while sliding).
     """
 
     name = "slide"
@@ -494,6 +503,9 @@ class Slide(ServoPrimitive):
         self._preshape_left = int(math.ceil(PRESHAPE_S / self.embodiment.period_s))
         self.samples = self.band_samples = 0
         self.touched = False
+        self.reentry_n = p.lower_force_threshold_n + SLIDE_REENTRY * (
+            p.upper_force_threshold_n - p.lower_force_threshold_n)
+        self.correcting = 0.0  # -1 pressing (along -n), +1 easing off, 0 sliding
         self.phase = "preshape"
         return Commands(twist=(0.0,) * 6,
                         hand=_hand_cmd("preshape", preshape=p.preshape, aperture=p.aperture))
@@ -528,13 +540,17 @@ class Slide(ServoPrimitive):
 
     def _law(self, tick: Tick, fn: float, err: np.ndarray) -> np.ndarray:
         p = self.params
-        if self.in_band.evaluate(tick):
+        if fn <= p.lower_force_threshold_n:
+            self.correcting = -1.0
+        elif fn >= p.upper_force_threshold_n:
+            self.correcting = 1.0
+        elif (self.correcting < 0 and fn >= self.reentry_n) or (self.correcting > 0 and fn <= self.reentry_n):
+            self.correcting = 0.0
+        if self.correcting == 0.0 and self.in_band.evaluate(tick):
             self.touched, self.phase = True, "sliding"
             return clip_norm(APPROACH_GAIN * err, p.target_velocity_m_s)
-        if fn <= p.lower_force_threshold_n:
-            self.phase = "pressing" if not self.touched else "sliding"
-            return -self.normal * p.contact_velocity_m_s
-        return self.normal * p.contact_velocity_m_s
+        self.phase = "sliding" if self.touched else "pressing"
+        return self.normal * (self.correcting or -1.0) * p.contact_velocity_m_s
 
 
 PRIMITIVES = (Explore, Place, Release, Slide)

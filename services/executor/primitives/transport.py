@@ -42,6 +42,7 @@ from services.executor.planning import (
     JointPlanner,
     Plan,
     PlanningError,
+    joint_bounds_for_cartesian_limits,
     parse_obstacles,
     quat_to_rot,
     rotation_error,
@@ -67,6 +68,9 @@ JERK_PER_ACCEL = 10.0
 TRAJECTORY_START_TICKS = 25
 #: Least distance (m) used in the repulsion, so that it stays finite inside an obstacle's clearance.
 MIN_REPULSION_DISTANCE_M = 0.005
+#: The twist aims at this share of a VELOCITY_LIMIT: the arm servo tracks a speed step with a few per
+#: cent of overshoot (5.1 % measured on the left arm at 0.05 m/s), which the limit does not allow.
+LIMIT_AIM = 0.97
 #: Speeds kept under the arm driver's refusal levels (0.5 m/s, 1.5 rad/s) whatever the limits say.
 DRIVER_LINEAR_M_S = 0.45
 DRIVER_ANGULAR_RAD_S = 1.4
@@ -142,6 +146,8 @@ class TransportParams:
     planning_time_s: float = param(2.0, unit="s", lo=0.05, hi=60.0, doc="planner budget (wall clock)")
     max_plans: int = param(3, lo=1, hi=20, doc="plans per leg before failure")
     seed: int = param(0, lo=0, hi=2**31 - 1, doc="seed of the planner's sampling")
+    tare: bool = param(True, doc="re-zero the wrist at the start: a held object's weight and the grip's "
+                                 "reaction are no collision; FORCE_THRESHOLD then counts new contacts only")
 
     def validate(self) -> None:
         _check_pose("target", self.target)
@@ -227,9 +233,13 @@ class Transport(Primitive):
         self._error = self._check_fixed_axes(tick)
         if self._error is None:
             self._start_leg(tick)
-        return STOP
+        return dataclasses.replace(STOP, tare=p.tare)
 
     # ------------------------------------------------------------ helpers
+
+    def _can_plan(self) -> bool:
+        """A joint path keeps non-zero Cartesian limits (its joint bounds are chosen so), not a fixed axis."""
+        return self.params.use_planner and not (self.constrained and self._fixed_axes().any())
 
     def _fixed_axes(self) -> np.ndarray:
         fixed = np.zeros(6, dtype=bool)
@@ -266,8 +276,10 @@ class Transport(Primitive):
         leg = self.legs[self.leg]
         _, dist, _ = self._errors(tick, leg)
         leg.best, leg.best_tick = math.inf, tick.tick
-        far = dist > self.params.planning_distance_limit_m
-        if far and self.params.use_planner and not self.constrained:
+        # with Cartesian limits the on-line controller keeps them exactly: a planned path (bounded by
+        # joint speeds that keep them, and so slower) only when it is caught in a local minimum
+        far = dist > self.params.planning_distance_limit_m and not self.constrained
+        if far and self._can_plan():
             self._start_planning(tick)
         else:
             self.phase = "online"
@@ -323,8 +335,8 @@ class Transport(Primitive):
             return None
         if (tick.tick - leg.best_tick) * self.embodiment.period_s < p.stall_time_s:
             return None
-        if not p.use_planner or self.constrained:
-            why = "planner disabled" if not p.use_planner else "Cartesian limits set (plans cannot keep them)"
+        if not self._can_plan():
+            why = "planner disabled" if not p.use_planner else "a zero limit fixes an axis: no plan keeps it"
             return Outcome(BaseEvent.FAILURE.value,
                            f"transport: local minimum, no progress for {p.stall_time_s} s ({why})",
                            measurements={"error": error, "leg": float(self.leg)})
@@ -350,7 +362,7 @@ class Transport(Primitive):
         """The normalisation n: one factor for the whole twist, into the limits (keeps the direction)."""
         p, scale = self.params, 1.0
         if self.vel_limits is not None:
-            for lim, vi in zip(self.vel_limits, v, strict=True):
+            for lim, vi in zip(self.vel_limits * LIMIT_AIM, v, strict=True):
                 if lim > 0 and abs(vi) > lim:
                     scale = min(scale, lim / abs(vi))
         # the ceilings stand in for absent limits; with limits, only the driver's refusal level remains
@@ -441,7 +453,23 @@ class Transport(Primitive):
         self.planner_backend = result.backend
         self.phase = "executing"
         self._traj_sent_tick, self._traj_seen = tick.tick, False
-        return Commands(trajectory=result.waypoints)
+        return Commands(trajectory=result.waypoints, **self._trajectory_bounds(tick, result.waypoints))
+
+    def _trajectory_bounds(self, tick: Tick, waypoints) -> dict[str, tuple[float, ...]]:
+        """Joint bounds that keep the planned path within the Cartesian limits (none if there are none)."""
+        if not self.constrained:
+            return {}
+        kin = self._planner.kin if self._planner is not None \
+            else ArmKinematics.from_cell(self.embodiment.side)
+        w_vel, w_acc = joint_bounds_for_cartesian_limits(kin, [tick.arm.q, *waypoints], self.vel_limits,
+                                                         self.acc_limits)
+        self.measurements["plan_joint_speed_rad_s"] = w_vel if math.isfinite(w_vel) else -1.0
+        out = {}
+        if math.isfinite(w_vel):
+            out["trajectory_max_velocity"] = (w_vel,) * len(tick.arm.q)
+        if math.isfinite(w_acc):
+            out["trajectory_max_acceleration"] = (w_acc,) * len(tick.arm.q)
+        return out
 
     def _executing_tick(self, tick: Tick) -> Commands | Outcome:
         if tick.arm.mode == "trajectory":

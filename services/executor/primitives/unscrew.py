@@ -1,9 +1,12 @@
 """Unscrew (Sec. 3.3.6, Fig. 3.11-3.13 of the chapter): pinch, twist and pull until the cap comes off.
 
 The primitive assumes the hand is over the cap (top approach: hand +z along the cap axis, into the
-cap) at the height where the grasping fingertips close on the cap's side; with the common
-``approach`` pose it first servoes the hand there with a Cartesian twist.  That start pose is the
-*initial pose* it returns to between twists.  Each cycle:
+cap) at the height where the grasping fingertips close on the cap's side (measured in the tests: the
+Barrett's palm 12.5 cm above the cap's seat, its pads close on the side; the SDH2's 16.7 cm, the
+inner edges of its longer fingertips close on it, leaning inward; the middle of the grasping fingers,
+:data:`FINGERS_CENTRE`, on the cap's axis); with the common ``approach`` pose it first servoes the
+hand there with a Cartesian twist.  That start pose is the *initial pose* it returns to between
+twists.  Each cycle:
 
 * ``pinch``: the preshape chosen from GRASPING_FINGERS (2: ``pinch``, 3: ``spherical``) closes in the
   hand driver's ``force`` mode until every grasping fingertip presses FINGER_GRASPING_FORCE, judged
