@@ -20,6 +20,7 @@ SUBCOMMANDS: dict[str, str] = {
     "guarded-move": "services.tools.guarded_move",
     "primitives": "services.executor.cli",
     "run": "services.executor.cli",
+    "plan": "services.broker.plan_cli",
 }
 
 

@@ -1,0 +1,593 @@
+"""Tasks and plans (Sec. 3.2): event graphs of primitives and sub-tasks, loaded from ``plans/*.yaml``.
+
+A *task* is a directed, labelled multigraph that may have cycles.  Its nodes run a primitive (by
+abstract name, resolved against an embodiment's vocabulary) or another task of the plan library; its
+edges are the events a node ends with, each leading to another node or to one of the task's declared
+outcomes.  A sub-task's outcomes are the events its node emits in the parent.  File format (checked by
+:data:`TASK_SCHEMA`, published as ``plans/task.schema.json``)::
+
+    task: pick_and_place             # the file's stem
+    description: Grasp an object, carry it, put it down (Fig. 3.1b).
+    inputs:                          # bound by the plan (mp submit --input NAME=VALUE)
+      object_approach: {type: pose, doc: hand pose above the object}
+      carry_waypoints: {type: list, default: []}
+    outcomes: [success, failure]     # the events this task emits as a sub-task
+    start: to_object                 # default: the first node
+    nodes:
+      - id: to_object
+        primitive: transport
+        params: {target: $inputs.object_approach}
+        on: {success: grasp, default: failure}
+      - id: grasp
+        primitive: grasp
+        params: {approach: $nodes.to_object.outputs.pose}
+        on: {success: success, default: failure}
+
+Parameter values are literals, plan inputs (``$inputs.NAME``) or results of earlier nodes
+(``$nodes.ID.outputs.KEY`` / ``$nodes.ID.measurements.KEY``), resolved at run time.  ``on`` maps
+each event the node can emit to a node id or an outcome; ``default`` catches the events not listed.
+A primitive's ``preempted`` needs no edge: a cancel ends the whole plan ``preempted``.
+
+:func:`validate` checks a task before anything runs and returns every problem it finds as an
+:class:`Issue` naming the file, the node and the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import yaml
+
+PLANS_DIR = Path(__file__).resolve().parent.parent / "plans"
+SCHEMA_PATH = PLANS_DIR / "task.schema.json"
+ID_RE = r"^[a-z][a-z0-9_]*$"
+DEFAULT_EVENT = "default"
+#: Events no edge needs to name: a cancel ends the plan ``preempted``, whatever node is running.
+IMPLICIT_EVENTS = ("preempted",)
+#: Input types, and what a value of each must be.
+INPUT_TYPES = ("pose", "position", "number", "integer", "boolean", "string", "list", "any")
+REF_RE = re.compile(
+    r"^\$(inputs\.(?P<input>[a-z][a-z0-9_]*)"
+    r"|nodes\.(?P<node>[a-z][a-z0-9_]*)\.(?P<part>outputs|measurements)\.(?P<key>[A-Za-z0-9_]+))$"
+)
+
+TASK_SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "$id": "https://github.com/manipulation-primitives/mp/plans/task.schema.json",
+    "title": "Manipulation primitives task",
+    "description": "A task of the plan library (Sec. 3.2): nodes (primitives or sub-tasks) and the events "
+    "that link them. See common/tasks.py.",
+    "type": "object",
+    "additionalProperties": False,
+    "required": ["task", "outcomes", "nodes"],
+    "properties": {
+        "task": {"type": "string", "pattern": ID_RE, "description": "the task's name (= the file's stem)"},
+        "description": {"type": "string"},
+        "inputs": {
+            "type": "object",
+            "description": "inputs the plan binds, by name",
+            "propertyNames": {"pattern": ID_RE},
+            "additionalProperties": {
+                "type": "object",
+                "additionalProperties": False,
+                "required": ["type"],
+                "properties": {
+                    "type": {"enum": list(INPUT_TYPES)},
+                    "default": {},
+                    "doc": {"type": "string"},
+                },
+            },
+        },
+        "outcomes": {
+            "type": "array",
+            "minItems": 1,
+            "uniqueItems": True,
+            "items": {"type": "string", "pattern": ID_RE},
+            "description": "the events the task emits when it ends (as a sub-task, its node's events)",
+        },
+        "start": {
+            "type": "string",
+            "pattern": ID_RE,
+            "description": "first node (default: the first listed)",
+        },
+        "nodes": {
+            "type": "array",
+            "minItems": 1,
+            "items": {
+                "type": "object",
+                "additionalProperties": False,
+                "required": ["id", "on"],
+                "oneOf": [{"required": ["primitive"]}, {"required": ["task"]}],
+                "properties": {
+                    "id": {"type": "string", "pattern": ID_RE},
+                    "primitive": {
+                        "type": "string",
+                        "pattern": ID_RE,
+                        "description": "abstract primitive name (grasp, transport, ...)",
+                    },
+                    "task": {"type": "string", "pattern": ID_RE, "description": "a task of the plan library"},
+                    "params": {
+                        "type": "object",
+                        "description": "literals, $inputs.NAME or "
+                        "$nodes.ID.outputs.KEY / $nodes.ID.measurements.KEY",
+                    },
+                    "on": {
+                        "type": "object",
+                        "minProperties": 1,
+                        "additionalProperties": {"type": "string", "pattern": ID_RE},
+                        "description": "event -> next node id or outcome; 'default' for the rest",
+                    },
+                    "doc": {"type": "string"},
+                },
+            },
+        },
+    },
+}
+
+
+class TaskError(ValueError):
+    """A task file that cannot be read or does not match the format."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Issue:
+    """One problem of a task: where (file, node, field) and what."""
+
+    file: str
+    node: str
+    field: str
+    message: str
+
+    def __str__(self) -> str:
+        where = ":".join(p for p in (self.file, self.node and f"node {self.node}", self.field) if p)
+        return f"{where}: {self.message}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Node:
+    id: str
+    primitive: str | None
+    task: str | None
+    params: Mapping[str, Any]
+    on: Mapping[str, str]
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """A loaded task file."""
+
+    name: str
+    file: str
+    description: str
+    inputs: Mapping[str, Mapping[str, Any]]
+    outcomes: tuple[str, ...]
+    start: str
+    nodes: tuple[Node, ...]
+
+    def node(self, node_id: str) -> Node:
+        return next(n for n in self.nodes if n.id == node_id)
+
+
+# ------------------------------------------------------------------ loading
+
+
+def task_from_doc(doc: Any, file: str = "<plan>") -> Task:
+    """A task from its parsed document (a YAML file's content).
+
+    Raises:
+        TaskError: the document does not match :data:`TASK_SCHEMA` (the path of the field named).
+    """
+    errors = sorted(jsonschema.Draft202012Validator(TASK_SCHEMA).iter_errors(doc), key=lambda e: list(e.path))
+    if errors:
+        e = errors[0]
+        path = "/".join(str(p) for p in e.path) or "(top)"
+        raise TaskError(f"{file}: {path}: {e.message}")
+    nodes = tuple(
+        Node(
+            id=n["id"],
+            primitive=n.get("primitive"),
+            task=n.get("task"),
+            params=dict(n.get("params") or {}),
+            on=dict(n["on"]),
+        )
+        for n in doc["nodes"]
+    )
+    return Task(
+        name=doc["task"],
+        file=file,
+        description=doc.get("description", ""),
+        inputs=dict(doc.get("inputs") or {}),
+        outcomes=tuple(doc["outcomes"]),
+        start=doc.get("start", nodes[0].id),
+        nodes=nodes,
+    )
+
+
+class _Yaml12Loader(yaml.SafeLoader):
+    """YAML with 1.2's booleans: only true/false.  YAML 1.1 also reads on/off/yes/no as booleans, and
+    every node's ``on:`` key would become ``True``."""
+
+
+_Yaml12Loader.yaml_implicit_resolvers = {
+    first: [(tag, rx) for tag, rx in resolvers if tag != "tag:yaml.org,2002:bool"]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_Yaml12Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF")
+)
+
+
+def parse_yaml(text: str) -> Any:
+    """Parse task YAML (1.2 booleans: ``on:`` stays a string key)."""
+    return yaml.load(text, Loader=_Yaml12Loader)  # noqa: S506 -- a SafeLoader subclass
+
+
+def load_task(path: str | Path) -> Task:
+    """Read and parse a task file (format only; :func:`validate` checks the meaning)."""
+    path = Path(path)
+    try:
+        doc = parse_yaml(path.read_text())
+    except OSError as e:
+        raise TaskError(f"{path}: cannot read: {e.strerror or e}") from e
+    except yaml.YAMLError as e:
+        raise TaskError(f"{path}: not YAML: {e}") from e
+    return task_from_doc(doc, str(path))
+
+
+class Library:
+    """The tasks of a plan directory by name (``plans/<name>.yaml``); files that do not load are kept
+    as errors, named when a task refers to them."""
+
+    def __init__(self, directory: str | Path = PLANS_DIR, extra: Iterable[Task] = ()):
+        self.tasks: dict[str, Task] = {}
+        self.broken: dict[str, str] = {}
+        for path in sorted(Path(directory).glob("*.yaml")):
+            try:
+                self.tasks[path.stem] = load_task(path)
+            except TaskError as e:
+                self.broken[path.stem] = str(e)
+        for t in extra:
+            self.tasks[t.name] = t
+
+    def get(self, name: str) -> Task | None:
+        return self.tasks.get(name)
+
+
+# ------------------------------------------------------------------ values
+
+
+def parse_ref(value: Any) -> re.Match | None:
+    """The match of a ``$inputs...`` / ``$nodes...`` reference, or None for a literal."""
+    return REF_RE.match(value) if isinstance(value, str) and value.startswith("$") else None
+
+
+def _finite_numbers(value: Any) -> bool:
+    return isinstance(value, (list, tuple)) and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value
+    )
+
+
+def check_input_value(kind: str, value: Any) -> str:
+    """'' if ``value`` is a valid value of input type ``kind``, else what is wrong."""
+    if kind == "pose":
+        if not (_finite_numbers(value) and len(value) == 7):
+            return f"{value!r} is not a pose (7 finite numbers: x y z qw qx qy qz)"
+        norm = math.sqrt(sum(v * v for v in value[3:]))
+        return "" if abs(norm - 1.0) < 1e-3 else f"the quaternion of {value!r} has norm {norm:.4f}, not 1"
+    if kind == "position":
+        return (
+            "" if _finite_numbers(value) and len(value) == 3 else f"{value!r} is not a position (3 numbers)"
+        )
+    if kind == "number":
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        return "" if ok else f"{value!r} is not a finite number"
+    if kind == "integer":
+        return (
+            "" if isinstance(value, int) and not isinstance(value, bool) else f"{value!r} is not an integer"
+        )
+    if kind == "boolean":
+        return "" if isinstance(value, bool) else f"{value!r} is not true or false"
+    if kind == "string":
+        return "" if isinstance(value, str) else f"{value!r} is not a string"
+    if kind == "list":
+        return "" if isinstance(value, (list, tuple)) else f"{value!r} is not a list"
+    return ""
+
+
+def check_param_value(spec: Mapping[str, Any], value: Any) -> str:
+    """'' if a literal ``value`` fits a vocabulary parameter ``spec`` (type, range, choices), else why not.
+
+    ``spec`` is one entry of a vocabulary document's ``params`` (``services.executor.vocabulary``):
+    ``type`` one of ``float int bool str list[float] list[Any]``, ``?`` when None is allowed.
+    """
+    kind = str(spec.get("type", "Any"))
+    if kind.endswith("?"):
+        if value is None:
+            return ""
+        kind = kind[:-1]
+    lo, hi, unit = spec.get("min"), spec.get("max"), f" {spec['unit']}" if spec.get("unit") else ""
+
+    def number(v: Any, what: str) -> str:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            return f"{what}{v!r} is not a finite number"
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            return f"{what}{v!r}{unit} is out of range [{lo}, {hi}]{unit}"
+        return ""
+
+    if kind == "float":
+        return number(value, "")
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            return f"{value!r} is not an integer"
+        return number(value, "")
+    if kind == "bool":
+        return "" if isinstance(value, bool) else f"{value!r} is not true or false"
+    if kind == "str":
+        if not isinstance(value, str):
+            return f"{value!r} is not a string"
+        choices = spec.get("choices") or []
+        return "" if not choices or value in choices else f"{value!r} is not one of {choices}"
+    if kind.startswith("list"):
+        if not isinstance(value, (list, tuple)):
+            return f"{value!r} is not a list"
+        if kind == "list[float]":
+            for i, v in enumerate(value):
+                why = number(v, f"[{i}] = ")
+                if why:
+                    return why
+    return ""
+
+
+# ------------------------------------------------------------------ validation
+
+
+def _entry_index(vocabularies: Sequence[Sequence[Mapping[str, Any]]]) -> dict[str, Mapping[str, Any]]:
+    """Abstract name -> vocabulary entry (the first embodiment offering it)."""
+    out: dict[str, Mapping[str, Any]] = {}
+    for doc in vocabularies:
+        for entry in doc:
+            out.setdefault(entry["name"], entry)
+    return out
+
+
+def node_events(node: Node, entries: Mapping[str, Mapping[str, Any]], library: Library) -> list[str] | None:
+    """The events a node can emit (None when its primitive or task is unknown)."""
+    if node.primitive is not None:
+        entry = entries.get(node.primitive)
+        return None if entry is None else [e for e in entry["events"] if e not in IMPLICIT_EVENTS]
+    sub = library.get(node.task or "")
+    return None if sub is None else list(sub.outcomes)
+
+
+def _successors(task: Task) -> dict[str, set[str]]:
+    ids = {n.id for n in task.nodes}
+    return {n.id: {t for t in n.on.values() if t in ids} for n in task.nodes}
+
+
+def _reachable(start: str, succ: Mapping[str, set[str]]) -> set[str]:
+    seen, stack = {start}, [start]
+    while stack:
+        for nxt in succ.get(stack.pop(), ()):
+            if nxt not in seen:
+                seen.add(nxt)
+                stack.append(nxt)
+    return seen
+
+
+def dominators(task: Task) -> dict[str, set[str]]:
+    """For each node reachable from the start, the nodes on every path from the start to it (itself too)."""
+    succ = _successors(task)
+    nodes = _reachable(task.start, succ)
+    preds = {n: {p for p in nodes if n in succ[p]} for n in nodes}
+    dom = {n: set(nodes) for n in nodes}
+    dom[task.start] = {task.start}
+    changed = True
+    while changed:
+        changed = False
+        for n in nodes - {task.start}:
+            new = {n} | (set.intersection(*(dom[p] for p in preds[n])) if preds[n] else set())
+            if new != dom[n]:
+                dom[n], changed = new, True
+    return dom
+
+
+def _includes(task: Task, library: Library, seen: tuple[str, ...] = ()) -> set[str]:
+    """The tasks ``task`` includes, directly or through its sub-tasks."""
+    out: set[str] = set()
+    for n in task.nodes:
+        if n.task and n.task not in seen:
+            out.add(n.task)
+            sub = library.get(n.task)
+            if sub is not None:
+                out |= _includes(sub, library, (*seen, n.task))
+    return out
+
+
+def validate(
+    task: Task,
+    library: Library,
+    vocabularies: Sequence[Sequence[Mapping[str, Any]]],
+    inputs: Mapping[str, Any] | None = None,
+) -> list[Issue]:
+    """Every problem of ``task`` before it runs, as :class:`Issue` s (empty: it may run).
+
+    Args:
+        task: the task.
+        library: the plan library (its sub-tasks).
+        vocabularies: the vocabulary documents of the embodiments it may run on (one list of entries
+            each, as ``mp primitives --json`` gives them); a primitive is known if one of them has it.
+        inputs: the plan's bound inputs, or None to check the task alone (no missing-input check).
+    """
+    issues: list[Issue] = []
+    entries = _entry_index(vocabularies)
+
+    def issue(node: str, fld: str, msg: str) -> None:
+        issues.append(Issue(task.file, node, fld, msg))
+
+    ids = [n.id for n in task.nodes]
+    for dup in sorted({i for i in ids if ids.count(i) > 1}):
+        issue(dup, "id", f"node id {dup!r} is used {ids.count(dup)} times")
+    clash = sorted(set(ids) & set(task.outcomes))
+    for c in clash:
+        issue(c, "id", f"{c!r} is both a node and an outcome")
+    if task.start not in ids:
+        issue("", "start", f"start node {task.start!r} is not a node; nodes: {ids}")
+        return issues
+    doms = dominators(task)
+    for node in task.nodes:
+        _check_node(task, node, entries, library, doms, issue)
+    _check_graph(task, issue)
+    _check_recursion(task, library, issue)
+    if inputs is not None:
+        _check_inputs(task, inputs, issue)
+    for name, spec in task.inputs.items():
+        if "default" in spec:
+            why = check_input_value(spec["type"], spec["default"])
+            if why:
+                issue("", f"inputs.{name}.default", why)
+    return issues
+
+
+def _check_node(task: Task, node: Node, entries, library: Library, doms, issue) -> None:
+    ids = {n.id for n in task.nodes}
+    events = node_events(node, entries, library)
+    if node.primitive is not None and events is None:
+        issue(node.id, "primitive", f"unknown primitive {node.primitive!r}; known: {sorted(entries)}")
+    if node.task is not None and events is None:
+        why = library.broken.get(node.task)
+        issue(
+            node.id,
+            "task",
+            f"task {node.task!r} does not load: {why}"
+            if why
+            else f"unknown task {node.task!r}; the library has: {sorted(library.tasks)}",
+        )
+    for event, target in node.on.items():
+        if target not in ids and target not in task.outcomes:
+            issue(
+                node.id, f"on.{event}", f"{target!r} is neither a node nor an outcome {list(task.outcomes)}"
+            )
+        if events is not None and event != DEFAULT_EVENT and event not in events:
+            issue(
+                node.id,
+                f"on.{event}",
+                f"{node.primitive or node.task!r} cannot emit {event!r}; it emits {events}",
+            )
+    if events is not None and DEFAULT_EVENT not in node.on:
+        missing = [e for e in events if e not in node.on]
+        if missing:
+            issue(node.id, "on", f"events {missing} go nowhere: give each a next node, or add 'default'")
+    spec = _param_specs(node, entries, library)
+    for name, value in node.params.items():
+        fld = f"params.{name}"
+        if spec is not None and name not in spec:
+            issue(node.id, fld, f"unknown parameter {name!r}; valid: {sorted(spec)}")
+            continue
+        ref = parse_ref(value)
+        if isinstance(value, str) and value.startswith("$") and ref is None:
+            issue(
+                node.id,
+                fld,
+                f"{value!r} is not a reference: $inputs.NAME or $nodes.ID.outputs.KEY (or .measurements.KEY)",
+            )
+        elif ref is not None and ref["input"] and ref["input"] not in task.inputs:
+            issue(node.id, fld, f"{value!r}: no input {ref['input']!r}; inputs: {sorted(task.inputs)}")
+        elif ref is not None and ref["node"]:
+            src = ref["node"]
+            if src not in ids:
+                issue(node.id, fld, f"{value!r}: no node {src!r}")
+            elif src == node.id or src not in doms.get(node.id, {src}):
+                issue(node.id, fld, f"{value!r}: node {src!r} has not run on every path to {node.id!r}")
+        elif ref is None and spec is not None:
+            why = (
+                check_param_value(spec[name], value)
+                if node.primitive
+                else check_input_value(spec[name]["type"], value)
+            )
+            if why:
+                issue(node.id, fld, why)
+    if node.task is not None and spec is not None:
+        for name, sub_spec in spec.items():
+            if name not in node.params and "default" not in sub_spec:
+                issue(node.id, "params", f"sub-task {node.task!r} needs input {name!r} ({sub_spec['type']})")
+
+
+def _param_specs(node: Node, entries, library: Library) -> dict[str, Any] | None:
+    """Parameter name -> vocabulary spec (primitive) or input spec (sub-task); None if unknown."""
+    if node.primitive is not None:
+        entry = entries.get(node.primitive)
+        if entry is None:
+            return None
+        return {p["name"]: p for p in [*entry["params"], *entry.get("common_params", [])]}
+    sub = library.get(node.task or "")
+    return None if sub is None else dict(sub.inputs)
+
+
+def _check_graph(task: Task, issue) -> None:
+    succ = _successors(task)
+    reach = _reachable(task.start, succ)
+    for n in task.nodes:
+        if n.id not in reach:
+            issue(n.id, "", f"unreachable from the start node {task.start!r}")
+    ends = {n.id for n in task.nodes if any(t in task.outcomes for t in n.on.values())}
+    for n in task.nodes:
+        if n.id in reach and not (_reachable(n.id, succ) & ends):
+            issue(n.id, "on", f"no path from {n.id!r} to an outcome {list(task.outcomes)}: it can only loop")
+
+
+def _check_recursion(task: Task, library: Library, issue) -> None:
+    """A task that includes itself needs a way to its outcomes that does not go through that inclusion."""
+    recursive = {
+        n.id
+        for n in task.nodes
+        if n.task and (n.task == task.name or task.name in _includes(library.get(n.task) or task, library))
+    }
+    if not recursive:
+        return
+    succ = {k: v - recursive for k, v in _successors(task).items() if k not in recursive}
+    if task.start in recursive:
+        issue(task.start, "task", f"{task.name!r} starts by including itself: infinite recursion")
+        return
+    reach = _reachable(task.start, succ)
+    exits = [n for n in task.nodes if n.id in reach and any(t in task.outcomes for t in n.on.values())]
+    if not exits:
+        issue(
+            sorted(recursive)[0],
+            "task",
+            f"{task.name!r} includes itself with no path to an outcome that avoids the recursion",
+        )
+
+
+def _check_inputs(task: Task, inputs: Mapping[str, Any], issue) -> None:
+    for name in sorted(set(inputs) - set(task.inputs)):
+        issue("", f"inputs.{name}", f"unknown input {name!r}; the task takes {sorted(task.inputs)}")
+    for name, spec in task.inputs.items():
+        if name not in inputs:
+            if "default" not in spec:
+                issue("", f"inputs.{name}", f"missing input {name!r} ({spec['type']})")
+            continue
+        why = check_input_value(spec["type"], inputs[name])
+        if why:
+            issue("", f"inputs.{name}", why)
+
+
+def needed_primitives(task: Task, library: Library, seen: tuple[str, ...] = ()) -> set[str]:
+    """Every abstract primitive the task runs, through its sub-tasks too."""
+    out = {n.primitive for n in task.nodes if n.primitive}
+    for n in task.nodes:
+        sub = library.get(n.task or "")
+        if sub is not None and sub.name not in seen:
+            out |= needed_primitives(sub, library, (*seen, task.name))
+    return out
+
+
+def schema_text() -> str:
+    """The published JSON Schema, as written to :data:`SCHEMA_PATH`."""
+    return json.dumps(TASK_SCHEMA, indent=2) + "\n"

@@ -1,0 +1,28 @@
+# yaml-language-server: $schema=task.schema.json
+task: pick_and_place
+description: Grasp an object, carry it to a place, put it down and let go (Fig. 3.1b).
+inputs:
+  object_approach: {type: pose, doc: "hand pose above the object, fingers clear of it (base frame, m, wxyz)"}
+  place_approach: {type: pose, doc: "hand pose above the place, the object clear of the table"}
+  carry_waypoints: {type: list, default: [], doc: "hand poses to pass on the way, e.g. one above the object"}
+outcomes: [success, failure]
+start: to_object
+nodes:
+  - id: to_object
+    primitive: transport
+    params: {target: $inputs.object_approach}
+    on: {success: grasp, collision: failure, default: failure}
+  - id: grasp
+    primitive: grasp
+    params: {approach: $inputs.object_approach}
+    on: {success: carry, no_contact: failure, default: failure}
+  - id: carry
+    primitive: transport
+    params: {target: $inputs.place_approach, waypoints: $inputs.carry_waypoints}
+    on: {success: put_down, collision: failure, default: failure}
+  - id: put_down
+    primitive: place
+    on: {success: let_go, default: failure}
+  - id: let_go
+    primitive: release
+    on: {success: success, default: failure}
