@@ -1,0 +1,195 @@
+"""The plan walk (services/broker/runner.py) against a scripted executor (like py_trees' StatusQueue).
+
+The executor fake answers each primitive from a queue of results and records what it was asked:
+the walk's order, the parameters it resolved, and its state between steps are what is asserted.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import deque
+
+import pytest
+
+from common import tasks
+from services.broker import runner
+from services.broker.runner import NodeResult, PlanError, PlanRun
+
+A = [0.5, -0.2, 1.0, 0.0, 1.0, 0.0, 0.0]
+B = [0.5, 0.2, 1.0, 0.0, 1.0, 0.0, 0.0]
+
+
+class ScriptedExecutor:
+    """Answers each primitive with the next result scripted for it (``success`` when none is left)."""
+
+    def __init__(self, **script: list[NodeResult]):
+        self.script = {k: deque(v) for k, v in script.items()}
+        self.calls: list[tuple[str, dict]] = []
+
+    def run(self, primitive, params):
+        self.calls.append((primitive, dict(params)))
+        queue = self.script.get(primitive)
+        return queue.popleft() if queue else NodeResult("success")
+
+
+def library_task(name: str) -> tasks.Task:
+    return tasks.Library().get(name)
+
+
+def test_pick_and_place_runs_its_nodes_in_order_with_the_inputs_bound():
+    events = []
+    run = PlanRun(
+        library_task("pick_and_place"),
+        tasks.Library(),
+        {"object_approach": A, "place_approach": B},
+        on_event=events.append,
+    )
+    ex = ScriptedExecutor()
+    assert run.run(ex) == "success"
+    assert [c[0] for c in ex.calls] == ["transport", "grasp", "transport", "place", "release"]
+    assert ex.calls[0][1] == {"target": A} and ex.calls[1][1] == {"approach": A}
+    assert ex.calls[2][1] == {"target": B, "waypoints": []}  # the input's default
+    entered = [e.name for e in events if e.kind == "entered"]
+    assert entered == ["to_object", "grasp", "carry", "put_down", "let_go"]
+    assert events[-1].kind == "outcome" and events[-1].name == "success"
+
+
+def test_an_event_follows_its_edge_and_default_catches_the_rest():
+    ex = ScriptedExecutor(grasp=[NodeResult("no_contact", "no contact within 0.2 m")])
+    run = PlanRun(
+        library_task("pick_and_place"), tasks.Library(), {"object_approach": A, "place_approach": B}
+    )
+    assert run.run(ex) == "failure"
+    assert [c[0] for c in ex.calls] == ["transport", "grasp"]
+    ex = ScriptedExecutor(transport=[NodeResult("success"), NodeResult("timeout")])
+    run = PlanRun(
+        library_task("pick_and_place"), tasks.Library(), {"object_approach": A, "place_approach": B}
+    )
+    assert run.run(ex) == "failure"  # timeout: the default edge
+    assert run.state()["frames"][0]["results"]["carry"]["event"] == "timeout"
+
+
+def retry_task() -> tasks.Task:
+    """go -> take; take fails -> go again (a cycle); take's approach is go's output."""
+    return tasks.task_from_doc(
+        {
+            "task": "retry",
+            "outcomes": ["success", "failure"],
+            "inputs": {"where": {"type": "pose"}},
+            "nodes": [
+                {
+                    "id": "go",
+                    "primitive": "transport",
+                    "params": {"target": "$inputs.where"},
+                    "on": {"success": "take", "default": "failure"},
+                },
+                {
+                    "id": "take",
+                    "primitive": "grasp",
+                    "params": {"approach": "$nodes.go.outputs.pose"},
+                    "on": {"success": "success", "default": "go"},
+                },
+            ],
+        }
+    )
+
+
+def test_a_cycle_repeats_and_results_bind_from_the_latest_pass():
+    ex = ScriptedExecutor(
+        transport=[NodeResult("success", outputs={"pose": A}), NodeResult("success", outputs={"pose": B})],
+        grasp=[NodeResult("object_lost"), NodeResult("success")],
+    )
+    run = PlanRun(retry_task(), tasks.Library(), {"where": A})
+    assert run.run(ex) == "success"
+    assert [c[0] for c in ex.calls] == ["transport", "grasp", "transport", "grasp"]
+    assert ex.calls[1][1] == {"approach": A} and ex.calls[3][1] == {"approach": B}
+
+
+def test_a_missing_result_names_node_and_key():
+    ex = ScriptedExecutor(transport=[NodeResult("success", outputs={"end": A})])
+    run = PlanRun(retry_task(), tasks.Library(), {"where": A})
+    run.step(ex)
+    with pytest.raises(
+        PlanError,
+        match=r"retry: node 'take': approach = \$nodes.go.outputs.pose: node 'go' has "
+        r"no outputs 'pose' \(it has \['end'\]\)",
+    ):
+        run.step(ex)
+
+
+def test_a_sub_task_gets_its_inputs_and_its_outcome_is_the_parent_node_event(tmp_path):
+    (tmp_path / "retry.yaml").write_text(
+        json.dumps(
+            {
+                "task": "retry",
+                "outcomes": ["success", "failure"],
+                "inputs": {"where": {"type": "pose"}},
+                "nodes": [
+                    {
+                        "id": "go",
+                        "primitive": "transport",
+                        "params": {"target": "$inputs.where"},
+                        "on": {"success": "success", "default": "failure"},
+                    }
+                ],
+            }
+        )
+    )
+    parent = tasks.task_from_doc(
+        {
+            "task": "both",
+            "outcomes": ["done", "failed"],
+            "nodes": [
+                {
+                    "id": "first",
+                    "task": "retry",
+                    "params": {"where": A},
+                    "on": {"success": "second", "failure": "failed"},
+                },
+                {
+                    "id": "second",
+                    "task": "retry",
+                    "params": {"where": B},
+                    "on": {"success": "done", "failure": "failed"},
+                },
+            ],
+        }
+    )
+    events = []
+    ex = ScriptedExecutor(transport=[NodeResult("success"), NodeResult("collision")])
+    run = PlanRun(parent, tasks.Library(tmp_path), {}, on_event=events.append)
+    assert run.run(ex) == "failed"
+    assert [c[1]["target"] for c in ex.calls] == [A, B]
+    outcomes = [(e.path[0], e.name) for e in events if e.kind == "outcome"]
+    assert outcomes == [("both/first", "success"), ("both/second", "failure"), ("both/second", "failed")]
+
+
+def test_a_walk_resumes_from_its_persisted_state():
+    inputs = {"object_approach": A, "place_approach": B}
+    whole = ScriptedExecutor()
+    PlanRun(library_task("pick_and_place"), tasks.Library(), inputs).run(whole)
+    first = ScriptedExecutor()
+    run = PlanRun(library_task("pick_and_place"), tasks.Library(), inputs)
+    run.step(first)
+    run.step(first)
+    saved = json.loads(json.dumps(run.state()))  # what the broker writes to SQLite
+    assert saved["frames"][0]["node"] == "carry"
+    rest = ScriptedExecutor()
+    resumed = PlanRun(library_task("pick_and_place"), tasks.Library(), inputs, state=saved)
+    assert resumed.run(rest) == "success"
+    assert first.calls + rest.calls == whole.calls
+
+
+def test_preempted_ends_the_plan_and_a_runaway_loop_is_stopped(monkeypatch):
+    ex = ScriptedExecutor(grasp=[NodeResult("preempted", "cancel from mp cancel")])
+    run = PlanRun(
+        library_task("pick_and_place"), tasks.Library(), {"object_approach": A, "place_approach": B}
+    )
+    assert run.run(ex) == "preempted" and run.message == "cancel from mp cancel"
+    monkeypatch.setattr(runner, "MAX_STEPS", 7)
+    forever = ScriptedExecutor(
+        grasp=[NodeResult("failure")] * 100, transport=[NodeResult("success", outputs={"pose": A})] * 100
+    )
+    run = PlanRun(retry_task(), tasks.Library(), {"where": A})
+    assert run.run(forever) == "failure" and "runaway loop" in run.message
+    assert len(forever.calls) == 7
