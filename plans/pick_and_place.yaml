@@ -4,13 +4,14 @@ description: Grasp an object, carry it to a place, put it down and let go (Fig. 
 inputs:
   object_approach: {type: pose, doc: "hand pose above the object, fingers clear of it (base frame, m, wxyz)"}
   place_approach: {type: pose, doc: "hand pose above the place, the object clear of the table"}
-  carry_waypoints: {type: list, default: [], doc: "hand poses to pass on the way, e.g. one above the object"}
+  approach_waypoints: {type: list, default: [], doc: "hand poses to pass on the way to the object, e.g. one above it"}
+  carry_waypoints: {type: list, default: [], doc: "hand poses to pass on the way to the place, e.g. one above the object"}
 outcomes: [success, failure]
 start: to_object
 nodes:
   - id: to_object
     primitive: transport
-    params: {target: $inputs.object_approach}
+    params: {target: $inputs.object_approach, waypoints: $inputs.approach_waypoints}
     on: {success: grasp, collision: failure, default: failure}
   - id: grasp
     primitive: grasp

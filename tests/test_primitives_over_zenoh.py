@@ -19,6 +19,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -44,7 +47,7 @@ from services.executor.primitives.unscrew import FINGERS_CENTRE, UnscrewParams
 from services.hand.hands import KIND_OF_SIDE
 from services.recorder.reading import Trace
 from tests import test_primitive_unscrew as unscrew_scene
-from tests.zenoh_helpers import Service, peer, router, wait_alive
+from tests.zenoh_helpers import ROOT, Service, peer, router, wait_alive
 
 pytestmark = pytest.mark.slow  # about 10 minutes of wall time on a shared 2-core machine
 
@@ -88,8 +91,8 @@ SLIDE_PALM_Z_M = 0.945  # palm height of the hook over the block (F3 pressing on
 class Cell:
     """The test's peer: runs primitives, moves the arm, watches states, feedback and truth."""
 
-    def __init__(self, session, runs: Path):
-        self.session, self.bus, self.runs = session, Bus(session), runs
+    def __init__(self, session, runs: Path, endpoint: str = ""):
+        self.session, self.bus, self.runs, self.endpoint = session, Bus(session), runs, endpoint
         self.lock = threading.Lock()
         self.states: list[ArmState] = []
         self.feedback: list[PrimitiveFeedback] = []
@@ -233,7 +236,7 @@ def cell(tmp_path_factory):
             for svc, name in zip(services[1:], ("arm-right", "hand-right", "executor-right", "recorder"),
                                  strict=True):
                 assert wait_alive(session, keys.alive(CELL, name), 90), svc.log()
-            c = Cell(session, runs)
+            c = Cell(session, runs, endpoint)
             deadline = time.monotonic() + 30
             while not c.states:
                 assert time.monotonic() < deadline, "no arm state"
@@ -494,3 +497,37 @@ def test_unscrew_removes_the_cap(cell, bottle):
     outputs = json.loads(result.outputs_json)
     assert outputs["twist_moves"] >= math.floor(cap.turns_to_free * 360.0 / 30.0)
     cell.run("release", timeout_s=20.0)
+
+
+# ------------------------------------------------------------------ a plan
+
+
+PLACE_SHIFT_M = (0.0, 0.15, 0.0)  # B is 15 cm from A along base y, toward the torso's midline
+PLACE_TOL_M = 0.02  # the object stands this close to B (m, in the table plane)
+
+
+def test_the_pick_and_place_plan_moves_the_cylinder_from_a_to_b(cell):
+    """``mp plan run plans/pick_and_place.yaml``: validated against the executor's vocabulary, walked
+    node by node over the bus; the cylinder ends standing at B."""
+    cell.reset("grasp_cylinder")
+    a = cell.object_pose()
+    approach = top_approach(cell, "grasp_cylinder")
+    above = [*(np.array(approach[:3]) + [0, 0, ABOVE_M]), *approach[3:]]
+    place = [*(np.array(approach[:3]) + PLACE_SHIFT_M + [0, 0, 0.02]), *approach[3:]]
+    endpoint = cell.endpoint
+    env = {**os.environ, "MP_CONNECT": endpoint, "MP_CELL": CELL}
+    args = ["plan", "run", "plans/pick_and_place.yaml", "--embodiment", f"torso/{SIDE}",
+            "--input", f"object_approach={json.dumps(approach)}",
+            "--input", f"place_approach={json.dumps(place)}",
+            "--input", f"approach_waypoints={json.dumps([above])}",
+            "--input", f"carry_waypoints={json.dumps([above])}"]
+    out = subprocess.run([sys.executable, "-m", "common.cli", *args], cwd=ROOT, env=env, capture_output=True,
+                         text=True, timeout=1200)
+    assert out.returncode == 0, out.stdout + out.stderr
+    entered = [line.split(": ")[-1] for line in out.stdout.splitlines() if line.startswith("entered")]
+    assert entered == ["to_object", "grasp", "carry", "put_down", "let_go"], out.stdout
+    assert "outcome: success" in out.stdout
+    b = cell.object_pose()
+    target = np.array(a[:3]) + PLACE_SHIFT_M
+    assert np.linalg.norm(b[:2] - target[:2]) < PLACE_TOL_M, f"at {b[:3]}, B at {target}"
+    assert abs(b[2] - a[2]) < 0.005, "the cylinder stands on the table"

@@ -1,4 +1,7 @@
-"""``mp plan validate FILE`` and ``mp plan render FILE -o OUT.svg``: check and draw a task.
+"""``mp plan validate FILE``, ``mp plan render FILE -o OUT.svg``, ``mp plan run FILE --embodiment E``.
+
+``run`` walks the plan from this process over the bus (``services/broker/runner.py`` with the bus
+executor), printing each node entered, event and outcome; the broker service will run the same walk.
 
 ``validate`` checks the task against the vocabularies of the embodiments it may run on, built here
 from the executor's primitive modules (no bus needed): ``--embodiment torso/right`` restricts it to one.
@@ -15,6 +18,8 @@ import logging
 import sys
 
 from common import tasks
+from common.config import add_common_args
+from common.service import Bus
 from services.broker import render
 from services.executor.cli import parse_params
 
@@ -74,6 +79,53 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run(args: argparse.Namespace) -> int:
+    """Validate against the embodiment's vocabulary on the bus, then walk the plan node by node."""
+    import zenoh
+
+    from common.config import config_from_args
+    from services.broker.bus_executor import BusExecutor
+    from services.broker.runner import PlanError, PlanRun
+    from services.executor.cli import fetch_vocabulary, side_of
+
+    task = _load(args.file)
+    if task is None:
+        return 2
+    try:
+        inputs = parse_params(args.input)
+        side = side_of(args.embodiment)
+    except ValueError as e:
+        print(f"mp plan run: {e}", file=sys.stderr)
+        return 2
+    library = tasks.Library(args.library)
+    with zenoh.open(config_from_args(args)) as session:
+        try:
+            voc = fetch_vocabulary(Bus(session), args.cell, side)
+        except (TimeoutError, RuntimeError) as e:
+            print(f"mp plan run: no vocabulary from the executor of {args.embodiment}: {e}", file=sys.stderr)
+            return 1
+        issues = tasks.validate(task, library, [json.loads(voc.document_json)], inputs)
+        if issues:
+            for i in issues:
+                print(i)
+            return 1
+
+        def show(e) -> None:
+            print(
+                f"{e.kind:8s} {'/'.join(e.path)}: {e.name}" + (f" ({e.detail})" if e.detail else ""),
+                flush=True,
+            )
+
+        walk = PlanRun(task, library, inputs, on_event=show)
+        try:
+            outcome = walk.run(BusExecutor(session, args.cell, args.embodiment, args.wall_timeout))
+        except PlanError as e:
+            print(f"mp plan run: {e}", file=sys.stderr)
+            return 1
+    print(f"outcome: {outcome} ({walk.message})")
+    return 0 if outcome == task.outcomes[0] else 1
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plan", help="check (validate) and draw (render) a task of the plan library")
     ps = p.add_subparsers(dest="plan_command", metavar="SUBCOMMAND")
@@ -95,3 +147,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.add_argument("file")
     r.add_argument("-o", "--output", required=True, help="OUT.svg or OUT.png")
     r.set_defaults(func=_render)
+    x = ps.add_parser("run", help="validate against an executor's vocabulary, then run the plan on it")
+    x.add_argument("file")
+    x.add_argument("--embodiment", required=True, help="torso/right | torso/left")
+    x.add_argument("--input", action="append", default=[], metavar="NAME=VALUE", help="a plan input")
+    x.add_argument("--library", default=str(tasks.PLANS_DIR), help="directory of the plan library")
+    x.add_argument("--wall-timeout", type=float, default=600.0, help="wall seconds per primitive")
+    add_common_args(x)
+    x.set_defaults(func=_run)
