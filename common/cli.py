@@ -21,6 +21,10 @@ SUBCOMMANDS: dict[str, str] = {
     "primitives": "services.executor.cli",
     "run": "services.executor.cli",
     "plan": "services.broker.plan_cli",
+    "submit": "services.broker.cli",
+    "status": "services.broker.cli",
+    "plans": "services.broker.cli",
+    "cancel": "services.broker.cli",
 }
 
 

@@ -192,6 +192,30 @@ def executor_result(c: str, side: str) -> str:
     return f"{cell(c)}/executor/{side}/result"
 
 
+# ------------------------------------------------------------------ plan broker (issue 4)
+#
+#    mp/{c}/broker/submit                   queryable PlanSubmit -> PlanSubmitReply
+#    mp/{c}/broker/status                   queryable PlanQuery -> PlanStatusReply (one plan, or all)
+#    mp/{c}/broker/cancel                   queryable PlanQuery -> PlanCancelReply
+#    mp/{c}/broker/event                    PlanEventMsg stream (node entered, event, outcome)
+
+
+def broker_submit(c: str) -> str:
+    return f"{cell(c)}/broker/submit"
+
+
+def broker_status(c: str) -> str:
+    return f"{cell(c)}/broker/status"
+
+
+def broker_cancel(c: str) -> str:
+    return f"{cell(c)}/broker/cancel"
+
+
+def broker_event(c: str) -> str:
+    return f"{cell(c)}/broker/event"
+
+
 def vocabulary_token(c: str, side: str) -> str:
     """Liveliness token of an executor's vocabulary; ``side`` may be ``*``."""
     return f"{cell(c)}/vocabulary/{side}"

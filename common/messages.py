@@ -387,3 +387,52 @@ class Vocabulary:
     modules: tuple[str, ...]  # primitive modules registered
     skipped: tuple[str, ...]  # "module: reason" of the modules that did not import
     document_json: str
+
+
+# ------------------------------------------------------------------ plan broker
+
+
+@message("mp.PlanSubmit")
+class PlanSubmit:
+    """A plan: its task document (JSON of the task file), the embodiment to run it on, its inputs (JSON)."""
+    task_json: str
+    embodiment: str
+    inputs_json: str = "{}"
+
+
+@message("mp.PlanSubmitReply")
+class PlanSubmitReply:
+    """Accepted with the plan id, or refused with every problem found (file, node, field, what)."""
+    accepted: bool
+    plan_id: str
+    errors: tuple[str, ...] = ()
+
+
+@message("mp.PlanQuery")
+class PlanQuery:
+    """One plan by id; empty: every plan."""
+    plan_id: str = ""
+
+
+@message("mp.PlanStatusReply")
+class PlanStatusReply:
+    """``plans_json``: a JSON list of plans (id, task, embodiment, status, outcome, message, at, events)."""
+    plans_json: str
+    error: str = ""
+
+
+@message("mp.PlanCancelReply")
+class PlanCancelReply:
+    ok: bool
+    reason: str = ""
+
+
+@message("mp.PlanEventMsg")
+class PlanEventMsg:
+    """A step of a plan: ``kind`` is entered (a node), event (a node's) or outcome (a task's)."""
+    stamp_ns: int  # wall clock, ns
+    plan_id: str
+    kind: str
+    path: str
+    name: str
+    detail: str = ""

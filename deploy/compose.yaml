@@ -145,6 +145,22 @@ services:
       <<: *health
       test: [CMD, mp, ps, --alive, executor-left]
 
+  broker:
+    <<: *service
+    # Takes plans over the bus (mp submit) and walks them on the executors; plans persist in SQLite.
+    command: [python, -m, services.broker, --db, "${MP_RUNS_DIR:-runs}/broker.sqlite"]
+    environment:
+      MP_CELL: ${MP_CELL:-cell0}
+      MP_CONNECT: ${MP_CONNECT:-tcp/router:7447}
+    depends_on:
+      router: {condition: service_healthy}
+      executor-right: {condition: service_healthy}
+      executor-left: {condition: service_healthy}
+    volumes: ["../runs:/app/runs"]
+    healthcheck:
+      <<: *health
+      test: [CMD, mp, ps, --alive, broker]
+
   recorder:
     <<: *service
     # After the router only: it needs nothing else, and starts alongside the sim.

@@ -1,0 +1,219 @@
+"""The plan broker over real Zenoh, as its own process, with a faked executor neighbour.
+
+The fake (in the test process) answers the right executor's ``vocabulary`` query with the real
+vocabulary of ``torso/right``, accepts ``run`` requests and publishes a scripted result for each (after
+a delay, to catch the broker mid-plan), and records what it was asked.  The broker is started and
+stopped as a subprocess (SIGINT; ``kill -9`` for the restart test); the clients are ``mp submit``,
+``mp status``, ``mp plans`` and ``mp cancel``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+
+import pytest
+
+from common import codec, keys
+from common.messages import (
+    CancelReply,
+    PrimitiveResult,
+    RunReply,
+    RunRequest,
+    Vocabulary,
+)
+from common.service import reply
+from services.executor import vocabulary
+from tests.zenoh_helpers import ROOT, Service, peer, router, wait_alive
+
+CELL = "brk"
+A = [0.5, -0.2, 1.0, 0.0, 1.0, 0.0, 0.0]
+B = [0.5, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0]
+INPUTS = ["--input", f"object_approach={json.dumps(A)}", "--input", f"place_approach={json.dumps(B)}"]
+
+
+class FakeExecutor:
+    """The right executor's queryables, answering from a script: {primitive: deque of (event, delay_s)}."""
+
+    def __init__(self, session):
+        self.session = session
+        self.calls: list[tuple[str, dict]] = []
+        self.script: dict[str, deque] = {}
+        self.cancelled = threading.Event()
+        voc = vocabulary.build(vocabulary.embodiment_for("torso/right"))
+        self.voc = Vocabulary(
+            embodiment="torso/right",
+            hand_kind="barrett",
+            modules=voc.modules,
+            skipped=voc.skipped,
+            document_json=json.dumps(voc.document()),
+        )
+        self.decls = [
+            session.declare_queryable(keys.executor_vocabulary(CELL, "right"), lambda q: reply(q, self.voc)),
+            session.declare_queryable(keys.executor_run(CELL, "right"), self._run),
+            session.declare_queryable(keys.executor_cancel(CELL, "right"), self._cancel),
+        ]
+        self.pub = session.declare_publisher(keys.executor_result(CELL, "right"))
+
+    def _run(self, query) -> None:
+        req = codec.decode(query.payload, RunRequest)
+        self.calls.append((req.primitive, json.loads(req.params_json)))
+        reply(query, RunReply(accepted=True, execution_id=req.execution_id))
+        event, delay = (
+            (self.script.get(req.primitive) or deque([("success", 0.0)])).popleft()
+            if self.script.get(req.primitive)
+            else ("success", 0.0)
+        )
+        threading.Thread(target=self._finish, args=(req, event, delay), daemon=True).start()
+
+    def _finish(self, req: RunRequest, event: str, delay: float) -> None:
+        if self.cancelled.wait(delay):
+            event = "preempted"
+        result = PrimitiveResult(
+            stamp_ns=0,
+            tick=0,
+            execution_id=req.execution_id,
+            primitive=req.primitive,
+            embodiment="torso/right",
+            event=event,
+            message=f"scripted {event}",
+            measurements={},
+            outputs_json="{}",
+            duration_s=0.1,
+            ticks=50,
+        )
+        self.pub.put(codec.encode(result), encoding=codec.encoding(PrimitiveResult))
+
+    def _cancel(self, query) -> None:
+        self.cancelled.set()
+        reply(query, CancelReply(ok=True, execution_id="", reason=""))
+
+    def close(self) -> None:
+        for d in self.decls:
+            d.undeclare()
+
+
+@pytest.fixture
+def cell(tmp_path):
+    with router() as endpoint, peer(endpoint) as session:
+        fake = FakeExecutor(session)
+        broker = Service(
+            "services.broker", ["--db", str(tmp_path / "plans.sqlite")], endpoint, CELL, tmp_path
+        )
+        try:
+            assert wait_alive(session, keys.alive(CELL, "broker"), 30), broker.log()
+            yield endpoint, session, fake, broker, tmp_path
+        finally:
+            broker.stop()
+            fake.close()
+
+
+def mp(endpoint: str, *args: str, timeout_s: float = 120.0) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MP_CONNECT": endpoint, "MP_CELL": CELL}
+    return subprocess.run(
+        [sys.executable, "-m", "common.cli", *args],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+    )
+
+
+def test_a_plan_is_walked_on_the_executor_and_kept_with_its_history(cell):
+    endpoint, _, fake, broker, _ = cell
+    out = mp(
+        endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/right", *INPUTS, "--wait"
+    )
+    assert out.returncode == 0, out.stdout + out.stderr + broker.log()
+    assert [c[0] for c in fake.calls] == ["transport", "grasp", "transport", "place", "release"]
+    assert fake.calls[0][1] == {"target": A, "waypoints": []}  # the inputs, resolved by the broker
+    plan_id = out.stdout.split()[1]
+    status = json.loads(mp(endpoint, "status", plan_id, "--json").stdout)[0]
+    assert (status["status"], status["outcome"], status["task"]) == ("done", "success", "pick_and_place")
+    entered = [e["name"] for e in status["events"] if e["kind"] == "entered"]
+    assert entered == ["to_object", "grasp", "carry", "put_down", "let_go"]
+    listed = mp(endpoint, "plans")
+    assert plan_id in listed.stdout and "done" in listed.stdout
+
+
+def test_bad_plans_are_refused_with_every_error_and_the_broker_keeps_serving(cell, tmp_path):
+    endpoint, _, fake, broker, _ = cell
+    missing = mp(endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/right")
+    assert missing.returncode == 1
+    assert "missing input 'object_approach' (pose)" in missing.stdout
+    assert "missing input 'place_approach' (pose)" in missing.stdout
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(
+        "task: bad\noutcomes: [success]\nnodes:\n  - id: a\n    primitive: grab\n    on: {default: success}\n"
+    )
+    out = mp(endpoint, "submit", str(bad), "--embodiment", "torso/right")
+    assert out.returncode == 1 and "node a:primitive: unknown primitive 'grab'" in out.stdout
+    nowhere = mp(endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/middle", *INPUTS)
+    assert nowhere.returncode == 1 and "torso/middle" in nowhere.stdout
+    assert fake.calls == []  # nothing ran
+    assert broker.proc.poll() is None
+    good = mp(
+        endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/right", *INPUTS, "--wait"
+    )
+    assert good.returncode == 0, good.stdout + good.stderr
+
+
+def test_one_plan_per_arm_and_cancel_preempts_the_running_primitive(cell):
+    endpoint, _, fake, broker, _ = cell
+    fake.script["grasp"] = deque([("success", 30.0)])  # a long grasp
+    first = mp(endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/right", *INPUTS)
+    plan_id = first.stdout.split()[1]
+    deadline = time.monotonic() + 20
+    while len(fake.calls) < 2:
+        assert time.monotonic() < deadline, fake.calls
+        time.sleep(0.05)
+    second = mp(endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/right", *INPUTS)
+    assert second.returncode == 1 and f"torso/right is busy: plan {plan_id} runs on it" in second.stdout
+    assert mp(endpoint, "cancel", plan_id).returncode == 0
+    deadline = time.monotonic() + 20
+    while True:
+        st = json.loads(mp(endpoint, "status", plan_id, "--json").stdout)[0]
+        if st["status"] != "running":
+            break
+        assert time.monotonic() < deadline, st
+        time.sleep(0.2)
+    assert (st["status"], st["outcome"]) == ("done", "preempted"), st
+    assert [c[0] for c in fake.calls] == ["transport", "grasp"]  # nothing after the cancelled grasp
+    again = mp(endpoint, "cancel", plan_id)
+    assert again.returncode == 1 and "is not running (done)" in again.stdout
+
+
+def test_a_broker_killed_mid_plan_restarts_with_the_plan_interrupted_where_it_stood(cell):
+    endpoint, session, fake, broker, tmp_path = cell
+    done = mp(
+        endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/right", *INPUTS, "--wait"
+    )
+    done_id = done.stdout.split()[1]
+    fake.script["carry"] = deque()
+    fake.script["grasp"] = deque([("success", 30.0)])
+    started = mp(endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/right", *INPUTS)
+    plan_id = started.stdout.split()[1]
+    deadline = time.monotonic() + 20
+    while len(fake.calls) < 7:  # 5 of the first plan, then transport and grasp of this one
+        assert time.monotonic() < deadline, fake.calls
+        time.sleep(0.05)
+    os.kill(broker.proc.pid, signal.SIGKILL)
+    broker.proc.wait()
+    restarted = Service("services.broker", ["--db", str(tmp_path / "plans.sqlite")], endpoint, CELL, tmp_path)
+    try:
+        assert wait_alive(session, keys.alive(CELL, "broker"), 30), restarted.log()
+        plans = {p["id"]: p for p in json.loads(mp(endpoint, "plans", "--json").stdout)}
+        assert plans[done_id]["status"] == "done" and plans[done_id]["outcome"] == "success"
+        cut = plans[plan_id]
+        assert cut["status"] == "interrupted", cut
+        assert "stood at pick_and_place/grasp" in cut["message"]
+        assert [e["name"] for e in cut["events"] if e["kind"] == "entered"] == ["to_object", "grasp"]
+    finally:
+        assert restarted.stop() == 0, restarted.log()
