@@ -200,11 +200,20 @@ class LockstepMember:
         self._pub = session.declare_publisher(keys.lockstep_ack(cell, scope, name),
                                               encoding=codec.encoding(TickAck),
                                               congestion_control=zenoh.CongestionControl.BLOCK)
+        self._lock = threading.Lock()
+        self._closed = False
 
     def ack(self, tick: int, stamp_ns: int, sent: int = 0) -> None:
         """Done with ``tick``, after sending ``sent`` commands stamped with it."""
-        self._pub.put(codec.encode(TickAck(stamp_ns=stamp_ns, tick=tick, member=self.name, sent=sent)))
+        payload = codec.encode(TickAck(stamp_ns=stamp_ns, tick=tick, member=self.name, sent=sent))
+        with self._lock:  # an ack from another thread must not overlap close() (zenoh: "Already borrowed")
+            if not self._closed:
+                self._pub.put(payload)
 
     def close(self) -> None:
-        self._pub.undeclare()
-        self._token.undeclare()
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._pub.undeclare()
+            self._token.undeclare()

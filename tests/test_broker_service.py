@@ -60,6 +60,7 @@ class FakeExecutor:
             session.declare_queryable(keys.executor_cancel(CELL, "right"), self._cancel),
         ]
         self.pub = session.declare_publisher(keys.executor_result(CELL, "right"))
+        self.token = session.liveliness().declare_token(keys.alive(CELL, "executor-right"))
 
     def _run(self, query) -> None:
         req = codec.decode(query.payload, RunRequest)
@@ -217,3 +218,29 @@ def test_a_broker_killed_mid_plan_restarts_with_the_plan_interrupted_where_it_st
         assert [e["name"] for e in cut["events"] if e["kind"] == "entered"] == ["to_object", "grasp"]
     finally:
         assert restarted.stop() == 0, restarted.log()
+
+
+def test_an_executor_lost_mid_primitive_ends_the_plan_naming_it(cell):
+    endpoint, _, fake, broker, _ = cell
+    fake.script["grasp"] = deque([("success", 60.0)])  # it never answers: the executor dies first
+    started = mp(endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/right", *INPUTS)
+    plan_id = started.stdout.split()[1]
+    deadline = time.monotonic() + 20
+    while len(fake.calls) < 2:
+        assert time.monotonic() < deadline, fake.calls
+        time.sleep(0.05)
+    t0 = time.monotonic()
+    fake.token.undeclare()  # what the router sees when the executor process dies
+    while True:
+        st = json.loads(mp(endpoint, "status", plan_id, "--json").stdout)[0]
+        if st["status"] != "running":
+            break
+        assert time.monotonic() - t0 < 20, st
+        time.sleep(0.2)
+    assert (st["status"], st["outcome"]) == ("done", "failure"), st
+    lost = [e for e in st["events"] if e["kind"] == "event" and e["name"] == "failure"]
+    assert (
+        lost
+        and "executor-right was lost (its liveliness token went away) while it ran grasp" in lost[0]["detail"]
+    )
+    assert time.monotonic() - t0 < 20  # detected from the token, not after the 600 s wall timeout
