@@ -15,7 +15,7 @@ nodes:
     on: {success: grasp, collision: failure, default: failure}
   - id: grasp
     primitive: grasp
-    params: {approach: $inputs.object_approach}
+    params: {approach: $inputs.object_approach, pregrasp_size: 1.0}  # fully open: it fits every hand
     on: {success: carry, no_contact: failure, default: failure}
   - id: carry
     primitive: transport

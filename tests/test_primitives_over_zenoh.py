@@ -17,6 +17,7 @@ in the loop.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -58,7 +59,8 @@ WALL_TIMEOUT_S = 600.0  # wall seconds for one primitive's result (lockstep runs
 
 # -- geometry of the scenes (models/*.xml, models/objects/*.xml)
 TABLE_Z_M = 0.75
-FINGER_LENGTH_M = 0.144  # Barrett fingertip from the palm frame along z, open
+#: Fingertip from the palm frame along z, open: Barrett (right), SDH2 (left)
+FINGER_LENGTH_M = {"right": 0.144, "left": 0.175}
 CLEARANCE_M = 0.015  # fingertips this far above the object's top at the approach
 TOP_M = {"grasp_cylinder": 0.12, "grasp_stapler": 0.032, "grasp_wood_block": 0.045}  # object heights
 OFFSET_M = 0.03  # the issue's off-axis approach, along the hand x axis (the fingers' closing axis)
@@ -91,18 +93,19 @@ SLIDE_PALM_Z_M = 0.945  # palm height of the hook over the block (F3 pressing on
 class Cell:
     """The test's peer: runs primitives, moves the arm, watches states, feedback and truth."""
 
-    def __init__(self, session, runs: Path, endpoint: str = ""):
+    def __init__(self, session, runs: Path, endpoint: str = "", side: str = SIDE):
         self.session, self.bus, self.runs, self.endpoint = session, Bus(session), runs, endpoint
+        self.side = side
         self.lock = threading.Lock()
         self.states: list[ArmState] = []
         self.feedback: list[PrimitiveFeedback] = []
         self.truth: TruthState | None = None
         self.subs = [
-            self.bus.subscribe(keys.arm_state(CELL, SIDE), ArmState, self._on_state),
+            self.bus.subscribe(keys.arm_state(CELL, side), ArmState, self._on_state),
             self.bus.subscribe(keys.truth(CELL, "state"), TruthState, self._on_truth),
-            self.bus.subscribe(keys.executor_feedback(CELL, SIDE), PrimitiveFeedback, self._on_feedback),
+            self.bus.subscribe(keys.executor_feedback(CELL, side), PrimitiveFeedback, self._on_feedback),
         ]
-        self.kin = ArmKinematics.from_cell(SIDE)
+        self.kin = ArmKinematics.from_cell(side)
 
     def _on_state(self, m: ArmState, _k) -> None:
         with self.lock:
@@ -155,10 +158,10 @@ class Cell:
 
     # -- acting
 
-    def reset(self, scenario: str) -> None:
+    def reset(self, scenario: str, seed: int = 0) -> None:
         """The sim back to ``scenario``, the hand opened, the arm at home, a state after the reset seen."""
         self.hand(HandCommand(stamp_ns=0, tick=0, mode="position", targets=(0.0, 0.0, 0.0)))
-        reply = self.bus.query(keys.sim_reset(CELL), ResetRequest(scenario=scenario), ResetReply,
+        reply = self.bus.query(keys.sim_reset(CELL), ResetRequest(scenario=scenario, seed=seed), ResetReply,
                                timeout_s=30.0)
         assert reply.ok, reply.error
         self.fresh_truth(reply.stamp_ns)
@@ -168,11 +171,11 @@ class Cell:
             time.sleep(0.02)
 
     def hand(self, cmd: HandCommand) -> None:
-        self.bus.put(keys.hand_cmd(CELL, SIDE), cmd)
+        self.bus.put(keys.hand_cmd(CELL, self.side), cmd)
 
     def run(self, primitive: str, **params) -> PrimitiveResult:
         """Run a primitive on the right executor; its result (asserted accepted and finished)."""
-        answer, result = run_primitive(self.session, CELL, SIDE, primitive, params, WALL_TIMEOUT_S)
+        answer, result = run_primitive(self.session, CELL, self.side, primitive, params, WALL_TIMEOUT_S)
         assert answer.accepted, answer.reason
         assert result is not None, f"{primitive}: no result within {WALL_TIMEOUT_S} s"
         return result
@@ -203,7 +206,7 @@ class Cell:
     def trajectory(self, q: np.ndarray, max_wall_s: float = 120.0) -> None:
         """Send a one-waypoint joint trajectory to the arm driver and wait until it is done."""
         t0 = self.state().stamp_ns
-        self.bus.put(keys.arm_cmd(CELL, SIDE, "trajectory"),
+        self.bus.put(keys.arm_cmd(CELL, self.side, "trajectory"),
                      JointTrajectoryCommand(stamp_ns=t0, tick=self.state().tick,
                                             waypoints=(tuple(float(v) for v in q),), source="test"))
         deadline = time.monotonic() + max_wall_s
@@ -217,26 +220,25 @@ class Cell:
         raise TimeoutError("the trajectory did not finish")
 
 
-@pytest.fixture(scope="module")
-def cell(tmp_path_factory):
-    logs = tmp_path_factory.mktemp("zprim_logs")
-    runs = tmp_path_factory.mktemp("zprim_runs")
+@contextlib.contextmanager
+def running_cell(side: str, logs: Path, runs: Path):
+    """Router, lockstep sim, ``side``'s arm, hand and executor, and a recorder; the test's :class:`Cell`."""
     with router() as endpoint, peer(endpoint) as session:
         services = [
             Service("services.sim", ["--clock", "lockstep", "--wait-members", "2", "--period-ms", PERIOD_MS,
                                      "--scenario", "empty", "--truth-every", "5"], endpoint, CELL, logs),
-            Service("services.arm", ["--side", SIDE, "--clock", "lockstep"], endpoint, CELL, logs),
-            Service("services.hand", ["--side", SIDE, "--clock", "lockstep"], endpoint, CELL, logs),
-            Service("services.executor", ["--embodiment", f"torso/{SIDE}"], endpoint, CELL, logs),
+            Service("services.arm", ["--side", side, "--clock", "lockstep"], endpoint, CELL, logs),
+            Service("services.hand", ["--side", side, "--clock", "lockstep"], endpoint, CELL, logs),
+            Service("services.executor", ["--embodiment", f"torso/{side}"], endpoint, CELL, logs),
             Service("services.recorder", ["--output-dir", str(runs), "--topics", keys.executor_all(CELL)],
                     endpoint, CELL, logs),
         ]
         c = None
         try:
-            for svc, name in zip(services[1:], ("arm-right", "hand-right", "executor-right", "recorder"),
-                                 strict=True):
+            names = (f"arm-{side}", f"hand-{side}", f"executor-{side}", "recorder")
+            for svc, name in zip(services[1:], names, strict=True):
                 assert wait_alive(session, keys.alive(CELL, name), 90), svc.log()
-            c = Cell(session, runs, endpoint)
+            c = Cell(session, runs, endpoint, side)
             deadline = time.monotonic() + 30
             while not c.states:
                 assert time.monotonic() < deadline, "no arm state"
@@ -247,6 +249,13 @@ def cell(tmp_path_factory):
                 c.close()
             codes = {svc.module: svc.stop() for svc in reversed(services)}
         assert all(code == 0 for code in codes.values()), codes
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory):
+    logs, runs = tmp_path_factory.mktemp("zprim_logs"), tmp_path_factory.mktemp("zprim_runs")
+    with running_cell(SIDE, logs, runs) as c:
+        yield c
 
 
 # ------------------------------------------------------------------ scene geometry
@@ -287,7 +296,7 @@ def top_approach(c: Cell, scenario: str, offset_m: float = 0.0) -> list[float]:
     if scenario != "grasp_cylinder":  # the fingers close along hand x: put x across the long side
         yaw = (yaw_of(obj[3:]) + math.pi / 2 + math.pi / 2) % math.pi - math.pi / 2
     rot = down_rotation(yaw)
-    pos = obj[:3] + [0, 0, TOP_M[scenario] + FINGER_LENGTH_M + CLEARANCE_M] + offset_m * rot[:, 0]
+    pos = obj[:3] + [0, 0, TOP_M[scenario] + FINGER_LENGTH_M[c.side] + CLEARANCE_M] + offset_m * rot[:, 0]
     return [*pos, *rot_to_quat(rot)]
 
 
@@ -306,6 +315,32 @@ def grasp_and_lift(c: Cell, scenario: str, primitive: str, offset_m: float = 0.0
 # ------------------------------------------------------------------ grasp
 
 
+TRACE_WAIT_S = 60.0  # wall seconds for the recorder to have written an execution's result to its MCAP
+
+
+def recorded(cell: Cell, execution_id: str) -> tuple[list[str], list[dict]]:
+    """(feedback phases, results) of one execution in the recorder's MCAP, read while it records.
+
+    The recorder closes a chunk at least every second, later on a loaded machine: read again until the
+    execution's result is in the file.
+    """
+    deadline = time.monotonic() + TRACE_WAIT_S
+    while True:
+        phases, results = [], []
+        for path in sorted(cell.runs.glob("*.mcap")):
+            for rec in Trace(str(path)).messages(keys.executor_all(CELL)):
+                msg = json.loads(rec.data)
+                if msg.get("execution_id") != execution_id:
+                    continue
+                if rec.channel.topic == keys.executor_feedback(CELL, cell.side):
+                    phases.append(msg["phase"])
+                elif rec.channel.topic == keys.executor_result(CELL, cell.side):
+                    results.append(msg)
+        if results or time.monotonic() > deadline:
+            return phases, results
+        time.sleep(0.5)
+
+
 def test_grasp_aligns_on_an_off_axis_cylinder_and_the_trace_shows_it(cell):
     result, rose = grasp_and_lift(cell, "grasp_cylinder", "grasp", offset_m=OFFSET_M)
     assert result.event == "success", result.message
@@ -313,17 +348,7 @@ def test_grasp_aligns_on_an_off_axis_cylinder_and_the_trace_shows_it(cell):
     assert corrections["alignment"] >= 1, corrections
     assert rose > ROSE_MIN_M, f"the cylinder rose {rose:.3f} m"
     # the recorder's MCAP has the execution's feedback in the align phase and its result
-    time.sleep(2.0)  # the recorder closes a chunk at least every second
-    (path,) = sorted(cell.runs.glob("*.mcap"))
-    phases, results = [], []
-    for rec in Trace(str(path)).messages(keys.executor_all(CELL)):
-        msg = json.loads(rec.data)
-        if msg.get("execution_id") != result.execution_id:
-            continue
-        if rec.channel.topic == keys.executor_feedback(CELL, SIDE):
-            phases.append(msg["phase"])
-        elif rec.channel.topic == keys.executor_result(CELL, SIDE):
-            results.append(msg)
+    phases, results = recorded(cell, result.execution_id)
     assert "align" in phases, sorted(set(phases))
     assert phases.index("align") < len(phases) - 1 - phases[::-1].index("sliding")  # aligned, then closed
     assert [r["event"] for r in results] == ["success"]
@@ -502,21 +527,24 @@ def test_unscrew_removes_the_cap(cell, bottle):
 # ------------------------------------------------------------------ a plan
 
 
-PLACE_SHIFT_M = (0.0, 0.15, 0.0)  # B is 15 cm from A along base y, toward the torso's midline
+#: B is 15 cm from A along base y, toward the torso's midline
+PLACE_SHIFT_M = {"right": (0.0, 0.15, 0.0), "left": (0.0, -0.15, 0.0)}
 PLACE_TOL_M = 0.02  # the object stands this close to B (m, in the table plane)
+#: The cylinder's scenario seed per side: on that hand's half of the table
+CYLINDER_SEED = {"right": 0, "left": 3}
 
 
-def test_the_pick_and_place_plan_moves_the_cylinder_from_a_to_b(cell):
-    """``mp plan run plans/pick_and_place.yaml``: validated against the executor's vocabulary, walked
-    node by node over the bus; the cylinder ends standing at B."""
-    cell.reset("grasp_cylinder")
+def pick_and_place_a_to_b(cell: Cell) -> None:
+    """``mp plan run plans/pick_and_place.yaml`` on ``cell.side``: validated against the executor's
+    vocabulary, walked node by node over the bus; the cylinder ends standing at B."""
+    cell.reset("grasp_cylinder", seed=CYLINDER_SEED[cell.side])
     a = cell.object_pose()
     approach = top_approach(cell, "grasp_cylinder")
     above = [*(np.array(approach[:3]) + [0, 0, ABOVE_M]), *approach[3:]]
-    place = [*(np.array(approach[:3]) + PLACE_SHIFT_M + [0, 0, 0.02]), *approach[3:]]
-    endpoint = cell.endpoint
-    env = {**os.environ, "MP_CONNECT": endpoint, "MP_CELL": CELL}
-    args = ["plan", "run", "plans/pick_and_place.yaml", "--embodiment", f"torso/{SIDE}",
+    shift = PLACE_SHIFT_M[cell.side]
+    place = [*(np.array(approach[:3]) + shift + [0, 0, 0.02]), *approach[3:]]
+    env = {**os.environ, "MP_CONNECT": cell.endpoint, "MP_CELL": CELL}
+    args = ["plan", "run", "plans/pick_and_place.yaml", "--embodiment", f"torso/{cell.side}",
             "--input", f"object_approach={json.dumps(approach)}",
             "--input", f"place_approach={json.dumps(place)}",
             "--input", f"approach_waypoints={json.dumps([above])}",
@@ -528,6 +556,10 @@ def test_the_pick_and_place_plan_moves_the_cylinder_from_a_to_b(cell):
     assert entered == ["to_object", "grasp", "carry", "put_down", "let_go"], out.stdout
     assert "outcome: success" in out.stdout
     b = cell.object_pose()
-    target = np.array(a[:3]) + PLACE_SHIFT_M
+    target = np.array(a[:3]) + shift
     assert np.linalg.norm(b[:2] - target[:2]) < PLACE_TOL_M, f"at {b[:3]}, B at {target}"
     assert abs(b[2] - a[2]) < 0.005, "the cylinder stands on the table"
+
+
+def test_the_pick_and_place_plan_moves_the_cylinder_from_a_to_b(cell):
+    pick_and_place_a_to_b(cell)
