@@ -47,7 +47,8 @@ def test_pick_and_place_runs_its_nodes_in_order_with_the_inputs_bound():
     ex = ScriptedExecutor()
     assert run.run(ex) == "success"
     assert [c[0] for c in ex.calls] == ["transport", "grasp", "transport", "place", "release"]
-    assert ex.calls[0][1] == {"target": A, "waypoints": []} and ex.calls[1][1] == {"approach": A}
+    assert ex.calls[0][1] == {"target": A, "waypoints": []}
+    assert ex.calls[1][1] == {"approach": A, "pregrasp_size": 1.0}
     assert ex.calls[2][1] == {"target": B, "waypoints": []}  # the input's default
     entered = [e.name for e in events if e.kind == "entered"]
     assert entered == ["to_object", "grasp", "carry", "put_down", "let_go"]
