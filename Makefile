@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYTHONUNBUFFERED := 1
 
-.PHONY: setup system-deps test test-slow up demo bench lint clean
+.PHONY: setup system-deps test test-slow test-unstable up demo bench lint clean
 
 setup: $(STAMP)
 
@@ -22,7 +22,11 @@ test: setup
 	$(VENV)/bin/pytest -q -m "not slow"
 
 test-slow: setup
-	$(VENV)/bin/pytest -q -m slow
+	$(VENV)/bin/pytest -q -m "slow and not unstable"
+
+# Known-unstable tests (each says why): run them by hand while their cause is found.
+test-unstable: setup
+	$(VENV)/bin/pytest -q -m unstable
 
 up: setup
 	$(VENV)/bin/mp up -f deploy/compose.yaml
