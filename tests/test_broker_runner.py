@@ -14,6 +14,7 @@ import pytest
 from common import tasks
 from services.broker import runner
 from services.broker.runner import NodeResult, PlanError, PlanRun
+from tests.test_tasks import base_doc
 
 A = [0.5, -0.2, 1.0, 0.0, 1.0, 0.0, 0.0]
 B = [0.5, 0.2, 1.0, 0.0, 1.0, 0.0, 0.0]
@@ -72,27 +73,10 @@ def test_an_event_follows_its_edge_and_default_catches_the_rest():
 
 def retry_task() -> tasks.Task:
     """go -> take; take fails -> go again (a cycle); take's approach is go's output."""
-    return tasks.task_from_doc(
-        {
-            "task": "retry",
-            "outcomes": ["success", "failure"],
-            "inputs": {"where": {"type": "pose"}},
-            "nodes": [
-                {
-                    "id": "go",
-                    "primitive": "transport",
-                    "params": {"target": "$inputs.where"},
-                    "on": {"success": "take", "default": "failure"},
-                },
-                {
-                    "id": "take",
-                    "primitive": "grasp",
-                    "params": {"approach": "$nodes.go.outputs.pose"},
-                    "on": {"success": "success", "default": "go"},
-                },
-            ],
-        }
-    )
+    doc = base_doc()
+    doc["task"] = "retry"
+    doc["nodes"][1]["on"] = {"success": "success", "default": "go"}
+    return tasks.task_from_doc(doc)
 
 
 def test_a_cycle_repeats_and_results_bind_from_the_latest_pass():

@@ -8,7 +8,7 @@ with the event ``failure`` and the refusal's reason, and so does an executor los
 from __future__ import annotations
 
 import json
-import queue
+import threading
 import uuid
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -16,10 +16,9 @@ from typing import Any
 import zenoh
 
 from common import codec, keys
-from common.messages import PrimitiveFeedback, PrimitiveResult, RunReply, RunRequest
-from common.service import Bus
+from common.messages import PrimitiveFeedback
 from services.broker.runner import NodeResult
-from services.executor.cli import side_of
+from services.executor.cli import run_primitive, side_of
 
 
 class BusExecutor:
@@ -53,65 +52,31 @@ class BusExecutor:
         self.token = keys.alive(cell, f"executor-{self.side}")
 
     def run(self, primitive: str, params: Mapping[str, Any]) -> NodeResult:
-        bus = Bus(self.session)
-        ex_id = uuid.uuid4().hex[:12]
-        self.last_execution_id = ex_id
-        results: queue.Queue = queue.Queue()
-
-        def on_result(msg: PrimitiveResult, _key: str) -> None:
-            if msg.execution_id == ex_id:
-                results.put(msg)
+        lost = threading.Event()
 
         def on_token(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.DELETE:
-                results.put(LOST)
+                lost.set()
 
-        subs = [
-            bus.subscribe(keys.executor_result(self.cell, self.side), PrimitiveResult, on_result),
-            self.session.liveliness().declare_subscriber(self.token, on_token),
-        ]
-        if self.on_feedback is not None:
-            subs.append(
-                bus.subscribe(
-                    keys.executor_feedback(self.cell, self.side),
-                    PrimitiveFeedback,
-                    lambda m, _k: m.execution_id == ex_id and self.on_feedback(m),
-                )
-            )
+        ex_id = uuid.uuid4().hex[:12]
+        self.last_execution_id = ex_id
+        watch = self.session.liveliness().declare_subscriber(self.token, on_token)
         try:
-            request = RunRequest(
-                primitive=primitive, params_json=json.dumps(dict(params)), execution_id=ex_id
-            )
-            try:
-                answer = bus.query(keys.executor_run(self.cell, self.side), request, RunReply, timeout_s=10.0)
-            except (TimeoutError, RuntimeError, codec.CodecError) as e:
-                return NodeResult("failure", f"executor-{self.side} did not take {primitive}: {e}")
-            if not answer.accepted:
-                return NodeResult("failure", f"{self.embodiment} refused {primitive}: {answer.reason}")
-            try:
-                result = results.get(timeout=self.wall_timeout_s)
-            except queue.Empty:
-                return NodeResult(
-                    "failure",
-                    f"{primitive} on {self.embodiment}: no result within "
-                    f"{self.wall_timeout_s} s (execution {ex_id})",
-                )
-            if result is LOST:
-                return NodeResult(
-                    "failure",
-                    f"executor-{self.side} was lost (its liveliness token went away) "
-                    f"while it ran {primitive} (execution {ex_id})",
-                    outputs={"lost_executor": f"executor-{self.side}"},
-                )
-            return NodeResult(
-                result.event,
-                result.message,
-                dict(result.measurements),
-                json.loads(result.outputs_json or "{}"),
-            )
+            answer, result = run_primitive(self.session, self.cell, self.side, primitive, dict(params),
+                                           self.wall_timeout_s, on_feedback=self.on_feedback,
+                                           execution_id=ex_id, abort=lost)
+        except (TimeoutError, RuntimeError, codec.CodecError) as e:
+            return NodeResult("failure", f"executor-{self.side} did not take {primitive}: {e}")
         finally:
-            for sub in subs:
-                sub.undeclare()
-
-
-LOST = object()  # put on the result queue when the executor's liveliness token goes away
+            watch.undeclare()
+        if not answer.accepted:
+            return NodeResult("failure", f"{self.embodiment} refused {primitive}: {answer.reason}")
+        if result is not None:
+            return NodeResult(result.event, result.message, dict(result.measurements),
+                              json.loads(result.outputs_json or "{}"))
+        if lost.is_set():
+            return NodeResult("failure", f"executor-{self.side} was lost (its liveliness token went away) "
+                                         f"while it ran {primitive} (execution {ex_id})",
+                              outputs={"lost_executor": f"executor-{self.side}"})
+        return NodeResult("failure", f"{primitive} on {self.embodiment}: no result within "
+                                     f"{self.wall_timeout_s} s (execution {ex_id})")

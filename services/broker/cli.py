@@ -14,6 +14,7 @@ import queue
 import sys
 import time
 
+import yaml
 import zenoh
 
 from common import codec, keys, tasks
@@ -32,10 +33,10 @@ from services.executor.cli import parse_params
 
 def _submit(args: argparse.Namespace) -> int:
     try:
-        task = tasks.load_task(args.file)
         doc = tasks.parse_yaml(open(args.file).read())
+        task = tasks.task_from_doc(doc, args.file)
         inputs = parse_params(args.input)
-    except (tasks.TaskError, ValueError, OSError) as e:
+    except (tasks.TaskError, ValueError, OSError, yaml.YAMLError) as e:
         print(f"mp submit: {e}", file=sys.stderr)
         return 2
     with zenoh.open(config_from_args(args)) as session:

@@ -13,6 +13,7 @@ import argparse
 import json
 import queue
 import sys
+import threading
 import time
 import uuid
 
@@ -113,12 +114,15 @@ def _primitives(args: argparse.Namespace) -> int:
 
 
 def run_primitive(session: zenoh.Session, cell: str, side: str, primitive: str, params: dict,
-                  wall_timeout_s: float, on_feedback=None,
-                  execution_id: str = "") -> tuple[RunReply, PrimitiveResult | None]:
+                  wall_timeout_s: float, on_feedback=None, execution_id: str = "",
+                  abort: threading.Event | None = None) -> tuple[RunReply, PrimitiveResult | None]:
     """Ask the executor to run a primitive and wait for its result.
 
+    Args:
+        abort: set it (from any thread) to stop waiting, e.g. when the executor is seen to die.
+
     Returns:
-        The run reply, and the result (None when refused, or no result within ``wall_timeout_s``).
+        The run reply, and the result (None when refused, aborted, or no result within ``wall_timeout_s``).
     """
     bus = Bus(session)
     ex_id = execution_id or uuid.uuid4().hex[:12]
@@ -139,10 +143,14 @@ def run_primitive(session: zenoh.Session, cell: str, side: str, primitive: str, 
         answer = bus.query(keys.executor_run(cell, side), request, RunReply, timeout_s=10.0)
         if not answer.accepted:
             return answer, None
-        try:
-            return answer, results.get(timeout=wall_timeout_s)
-        except queue.Empty:
-            return answer, None
+        deadline = time.monotonic() + wall_timeout_s
+        while abort is None or not abort.is_set():
+            try:
+                return answer, results.get(timeout=min(0.2, max(deadline - time.monotonic(), 0.0)))
+            except queue.Empty:
+                if time.monotonic() >= deadline:
+                    break
+        return answer, None
     finally:
         for s in subs:
             s.undeclare()
