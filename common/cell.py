@@ -25,6 +25,8 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
+from common.geometry import rot_to_quat
+
 if TYPE_CHECKING:  # the scenario module is written by another engineer; imported lazily
     from common.scenario import Scenario
 
@@ -118,12 +120,6 @@ _GEOM_TYPES = {mujoco.mjtGeom.mjGEOM_SPHERE: "sphere", mujoco.mjtGeom.mjGEOM_CAP
                mujoco.mjtGeom.mjGEOM_BOX: "box"}
 
 
-def _quat(rot: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(rot).ravel())
-    return q
-
-
 class _ArmExport:
     """One arm of a compiled cell as a plain MJCF for Pinocchio.
 
@@ -163,7 +159,7 @@ class _ArmExport:
     def _rel(self, link: int, pos: np.ndarray, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A world pose expressed in ``link``'s frame: (3,) position, (4,) quaternion."""
         lp, lr = self._pose(link)
-        return lr.T @ (pos - lp), _quat(lr.T @ rot)
+        return lr.T @ (pos - lp), rot_to_quat(lr.T @ rot)
 
     def _inertial(self, link: int, members: list[int]) -> str:
         """Combined inertia of ``members`` in ``link``'s frame, principal axes."""
@@ -183,7 +179,7 @@ class _ArmExport:
         principal, axes = np.linalg.eigh(tensor)
         if np.linalg.det(axes) < 0:
             axes[:, 0] = -axes[:, 0]
-        return (f'<inertial pos="{_fmt(com)}" quat="{_fmt(_quat(axes))}" mass="{total:.17g}" '
+        return (f'<inertial pos="{_fmt(com)}" quat="{_fmt(rot_to_quat(axes))}" mass="{total:.17g}" '
                 f'diaginertia="{_fmt(np.clip(principal, 0.0, None))}"/>')
 
     def _members_xml(self, link: int, pad: str) -> list[str]:

@@ -50,6 +50,7 @@ import mujoco
 import numpy as np
 import yaml
 
+from common.geometry import yaw_quat
 from common.messages import Pose
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
@@ -492,13 +493,9 @@ def validate_scenario_doc(doc: object, where: str = "scenario") -> dict:
 # ------------------------------------------------------------------ drawing poses
 
 
-def _yaw_quat(yaw: float) -> tuple[float, float, float, float]:
-    return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-
-
 def _pose(x: float, y: float, z: float, yaw: float) -> Pose:
     """A pose from a position and a yaw about z; the yaw wrapped to [-pi, pi] so that qw >= 0."""
-    return (float(x), float(y), float(z), *(float(q) for q in _yaw_quat(math.remainder(yaw, 2.0 * math.pi))))
+    return (float(x), float(y), float(z), *(float(q) for q in yaw_quat(math.remainder(yaw, 2.0 * math.pi))))
 
 
 def _rect_gap(px: float, py: float, centre: tuple[float, float], half: tuple[float, float],

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from common.cell import arm_device, build_cell
+from common.geometry import rotation_error, rotation_vector
 from services.arm.kinematics import (
     DLS_SINGULAR_THRESHOLD,
     LIMIT_MARGIN_RAD,
@@ -45,22 +46,9 @@ def _random_q(kin, rng, inset_rad=0.2):
     return rng.uniform(kin.lower + inset_rad, kin.upper - inset_rad)
 
 
-def _rotation_angle(r_a, r_b) -> float:
-    cos = (np.trace(r_a.T @ r_b) - 1.0) / 2.0
-    return float(np.arccos(np.clip(cos, -1.0, 1.0)))
-
-
 def _angle_deg(a, b) -> float:
     cos = np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b))
     return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
-
-
-def _rotation_vector(rot) -> np.ndarray:
-    quat = np.empty(4)
-    mujoco.mju_mat2Quat(quat, rot.reshape(9))
-    vel = np.empty(3)
-    mujoco.mju_quat2Vel(vel, quat, 1.0)
-    return vel
 
 
 def test_forward_kinematics_matches_mujoco(arm, torso):
@@ -72,10 +60,12 @@ def test_forward_kinematics_matches_mujoco(arm, torso):
         _set_arm(torso, data, dev, q)
         pos, rot = kin.hand_pose(q)
         assert np.linalg.norm(pos - data.site_xpos[dev.hand_site]) < POSITION_TOL_M
-        assert _rotation_angle(rot, data.site_xmat[dev.hand_site].reshape(3, 3)) < ROTATION_TOL_RAD
+        hand_rot = data.site_xmat[dev.hand_site].reshape(3, 3)
+        assert np.linalg.norm(rotation_error(rot, hand_rot)) < ROTATION_TOL_RAD
         frames = kin.frames(q)
         assert np.linalg.norm(frames.ft_pos - data.site_xpos[dev.ft_site]) < POSITION_TOL_M
-        assert _rotation_angle(frames.ft_rot, data.site_xmat[dev.ft_site].reshape(3, 3)) < ROTATION_TOL_RAD
+        ft_rot = data.site_xmat[dev.ft_site].reshape(3, 3)
+        assert np.linalg.norm(rotation_error(frames.ft_rot, ft_rot)) < ROTATION_TOL_RAD
 
 
 def test_jacobian_matches_mujoco(arm, torso):
@@ -137,7 +127,7 @@ def test_dls_step_moves_the_hand_along_the_twist(arm, torso, frame):
         if frame == "hand":
             lin, ang = r0 @ lin, r0 @ ang
         assert _angle_deg(p1 - p0, lin) < DIRECTION_TOL_DEG
-        assert _angle_deg(_rotation_vector(r1 @ r0.T), ang) < DIRECTION_TOL_DEG
+        assert _angle_deg(rotation_vector(r1 @ r0.T), ang) < DIRECTION_TOL_DEG
         # and the magnitude: the step covers the commanded distance (first order)
         assert np.linalg.norm(p1 - p0) == pytest.approx(np.linalg.norm(lin) * STEP_S, rel=0.01)
         checked += 1

@@ -15,6 +15,7 @@ import pinocchio as pin
 import pytest
 
 from common import cell
+from common.geometry import rot_to_quat, rotation_error
 
 POSITION_TOL_M = 1e-6  # Pinocchio vs MuJoCo forward kinematics
 ROTATION_TOL = 1e-6  # rotation-matrix entries, Pinocchio vs MuJoCo
@@ -228,15 +229,6 @@ def test_hand_frame_placement_in_parent(model):
 # ------------------------------------------------------------------ reach
 
 
-def _rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
-    """(3,) world-frame rotation vector taking ``current`` to ``target`` (rad)."""
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, (target @ current.T).ravel())
-    v = np.zeros(3)
-    mujoco.mju_quat2Vel(v, q, 1.0)
-    return v
-
-
 def _ik(model, data, dev, pos, rot, q0, iters=300, damping=0.02):
     """Damped least squares on the hand frame with MuJoCo's site Jacobian; returns (q, pos err, ang err)."""
     jp, jr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
@@ -246,7 +238,7 @@ def _ik(model, data, dev, pos, rot, q0, iters=300, damping=0.02):
         mujoco.mj_kinematics(model, data)
         mujoco.mj_comPos(model, data)
         err = np.concatenate([pos - data.site_xpos[dev.hand_site],
-                              _rotation_error(rot, data.site_xmat[dev.hand_site].reshape(3, 3))])
+                              rotation_error(rot, data.site_xmat[dev.hand_site].reshape(3, 3))])
         if np.linalg.norm(err[:3]) < 1e-5 and np.linalg.norm(err[3:]) < 1e-4:
             break
         mujoco.mj_jacSite(model, data, jp, jr, dev.hand_site)
@@ -257,7 +249,7 @@ def _ik(model, data, dev, pos, rot, q0, iters=300, damping=0.02):
     data.qpos[list(dev.qpos_adr)] = q
     mujoco.mj_kinematics(model, data)
     return (q, np.linalg.norm(pos - data.site_xpos[dev.hand_site]),
-            np.linalg.norm(_rotation_error(rot, data.site_xmat[dev.hand_site].reshape(3, 3))))
+            np.linalg.norm(rotation_error(rot, data.site_xmat[dev.hand_site].reshape(3, 3))))
 
 
 def _reach_all(model, side, targets, rot) -> list[tuple]:
@@ -456,7 +448,7 @@ def test_fingertip_pressing_a_box_reads_on_its_taxels(side):
     half = np.array([0.8 * pad.half_size[0], 0.8 * pad.half_size[1], 0.01])
     centre = data.site_xpos[pad.pad_site] + pad_rot @ (pad.positions[taxel] + [0, 0, half[2]])
     spec = cell.cell_spec()
-    box = spec.worldbody.add_body(name="probe_box", pos=centre, quat=_quat(pad_rot))
+    box = spec.worldbody.add_body(name="probe_box", pos=centre, quat=rot_to_quat(pad_rot))
     box.add_geom(name="probe_box_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=half)
     model = spec.compile()
     data = _at_home(model)
@@ -481,12 +473,6 @@ def test_fingertip_pressing_a_box_reads_on_its_taxels(side):
     for other in hand.pads:
         if other.name != "f1":
             assert data.sensordata[list(other.sensor_adr)].sum() == 0.0
-
-
-def _quat(rot: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(rot).ravel())
-    return q
 
 
 def _pad_geom(model: mujoco.MjModel, pad: cell.TactilePad) -> int:
@@ -609,7 +595,7 @@ def _press_cylinders(case: tuple[float, float, str]) -> list[dict]:
         axes = np.column_stack([rot[:, 0], rot[:, 2], -rot[:, 1]])  # the cylinder's axis along the pad's y
         mocap = model.body_mocapid[_id(model, mujoco.mjtObj.mjOBJ_BODY, f"press_cyl_{k}")]
         data.mocap_pos[mocap] = data.site_xpos[pad.pad_site] + rot @ centre
-        data.mocap_quat[mocap] = _quat(axes)
+        data.mocap_quat[mocap] = rot_to_quat(axes)
     for side in cell.SIDES:
         hand = cell.hand_device(model, side)
         for a, joint in zip(hand.actuator_ids, hand.actuator_joints, strict=True):

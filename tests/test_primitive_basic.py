@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from common.geometry import down_rotation, rot_to_quat
 from common.messages import HandCommand
 from services.executor.conditions import Measure
 from services.executor.harness import InProcessCell
@@ -57,11 +58,6 @@ def go_to(cell: InProcessCell, side: str, pose) -> None:
     run = cell.run(side, GoTo(NoParams(), CommonParams(approach=tuple(pose), timeout_s=20.0),
                               cell.embodiment(side)))
     assert run.outcome.event == "success", run.outcome
-
-
-def down_quat(yaw: float) -> tuple[float, float, float, float]:
-    """Hand z pointing down, hand x at ``yaw`` about the base z (wxyz)."""
-    return (0.0, math.cos(yaw / 2), math.sin(yaw / 2), 0.0)
 
 
 def block_pose(cell: InProcessCell) -> tuple[np.ndarray, float]:
@@ -153,8 +149,8 @@ def test_explore_says_a_fingertip_touched():
     cell = InProcessCell("grasp_wood_block")
     centre, yaw = block_pose(cell)
     hand_yaw = yaw + math.pi / 2  # the block's short side across the fingers (hand x)
-    go_to(cell, "right", (*centre[:2], 0.96, *down_quat(hand_yaw)))
-    go_to(cell, "right", (*centre[:2], 0.91, *down_quat(hand_yaw)))
+    go_to(cell, "right", (*centre[:2], 0.96, *rot_to_quat(down_rotation(hand_yaw)).tolist()))
+    go_to(cell, "right", (*centre[:2], 0.91, *rot_to_quat(down_rotation(hand_yaw)).tolist()))
     prim = registry("right").create("explore", {"direction": [1.0, 0.0, 0.0], "frame": "hand",
                                                  "velocity_m_s": 0.005, "max_distance_m": 0.05,
                                                  "timeout_s": 20.0}, cell.embodiment("right"))
@@ -203,8 +199,8 @@ def grasp_block_on_table(cell: InProcessCell) -> np.ndarray:
     """
     centre, yaw = block_pose(cell)
     hand_yaw = yaw + math.pi / 2
-    go_to(cell, "right", (*centre[:2], 0.96, *down_quat(hand_yaw)))
-    go_to(cell, "right", (*centre[:2], 0.91, *down_quat(hand_yaw)))
+    go_to(cell, "right", (*centre[:2], 0.96, *rot_to_quat(down_rotation(hand_yaw)).tolist()))
+    go_to(cell, "right", (*centre[:2], 0.91, *rot_to_quat(down_rotation(hand_yaw)).tolist()))
     cell.hand_command("right", HandCommand(stamp_ns=0, tick=0, mode="close", force_n=5.0))
     cell.settle(1.5)
     hand = cell.tick_of("right").hand

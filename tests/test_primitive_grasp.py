@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pytest
 
+from common.geometry import quat_to_rot, yaw_of
 from services.executor.harness import InProcessCell
 from services.executor.primitive import Commands, CommonParams, ParamError, Tick, make_params
 from services.executor.primitives.grasp import (
@@ -21,7 +22,6 @@ from services.executor.primitives.grasp import (
     GraspParams,
     NaiveGrasp,
     NaiveGraspParams,
-    _quat_to_rot,
     finger_closures,
 )
 
@@ -42,7 +42,7 @@ def servo(cell: InProcessCell, side: str, pos, rot, max_s: float = 6.0) -> float
     pos = np.asarray(pos, dtype=float)
     for _ in range(int(max_s / cell.period_s)):
         t = cell.tick_of(side)
-        p, r = np.array(t.arm.ee_pose[:3]), _quat_to_rot(*t.arm.ee_pose[3:])
+        p, r = np.array(t.arm.ee_pose[:3]), quat_to_rot(t.arm.ee_pose[3:])
         e = pos - p
         re = rot @ r.T
         we = 0.5 * np.array([re[2, 1] - re[1, 2], re[0, 2] - re[2, 0], re[1, 0] - re[0, 1]])
@@ -58,11 +58,6 @@ def servo(cell: InProcessCell, side: str, pos, rot, max_s: float = 6.0) -> float
     return float(np.linalg.norm(pos - np.array(cell.tick_of(side).arm.ee_pose[:3])))
 
 
-def yaw_of(q) -> float:
-    w, x, y, z = q
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-
-
 def approach(cell: InProcessCell, scenario: str, side: str, offset_m: float = 0.0,
              offset_y_m: float = 0.0, offset_base_m=(0.0, 0.0, 0.0), rot_error=None,
              max_residual_m: float | None = 10 * SERVO_TOL_M) -> float:
@@ -74,7 +69,7 @@ def approach(cell: InProcessCell, scenario: str, side: str, offset_m: float = 0.
     unless that is None.
     """
     obj = cell.world.truth().objects[0]
-    r0 = _quat_to_rot(*cell.tick_of(side).arm.ee_pose[3:])
+    r0 = quat_to_rot(cell.tick_of(side).arm.ee_pose[3:])
     yaw = 0.0
     if scenario != "grasp_cylinder":  # the fingers close along hand x: put x across the long side
         yaw = (yaw_of(obj.pose[3:]) + math.pi / 2 + math.pi / 2) % math.pi - math.pi / 2
@@ -94,7 +89,7 @@ def approach(cell: InProcessCell, scenario: str, side: str, offset_m: float = 0.
 def lift_relative_motion(cell: InProcessCell, side: str) -> tuple[float, float]:
     """Lift the hand 10 cm; (object motion minus hand motion (m), object rise (m)) from truth."""
     o0, h0 = np.array(cell.world.truth().objects[0].pose[:3]), np.array(cell.tick_of(side).arm.ee_pose[:3])
-    servo(cell, side, h0 + [0, 0, LIFT_M], _quat_to_rot(*cell.tick_of(side).arm.ee_pose[3:]), max_s=4.0)
+    servo(cell, side, h0 + [0, 0, LIFT_M], quat_to_rot(cell.tick_of(side).arm.ee_pose[3:]), max_s=4.0)
     o1, h1 = np.array(cell.world.truth().objects[0].pose[:3]), np.array(cell.tick_of(side).arm.ee_pose[:3])
     return float(np.linalg.norm((o1 - o0) - (h1 - h0))), float(o1[2] - o0[2])
 

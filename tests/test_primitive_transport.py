@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from common.cell import cell_spec
+from common.geometry import quat_to_rot, rotation_error
 from services.arm.kinematics import ArmKinematics
 from services.executor import planning
 from services.executor.harness import InProcessCell
@@ -82,7 +83,7 @@ def _run(cell: InProcessCell, side: str, values: dict, recorder: Recorder | None
 def _assert_at(cell: InProcessCell, side: str, target: list[float]) -> None:
     pos, rot = _hand_truth(cell, side)
     assert np.linalg.norm(pos - np.array(target[:3])) < POSITION_TOL_M
-    angle = np.linalg.norm(planning.rotation_error(planning.quat_to_rot(target[3:]), rot))
+    angle = np.linalg.norm(rotation_error(quat_to_rot(target[3:]), rot))
     assert angle < ORIENTATION_TOL_RAD
 
 
@@ -229,7 +230,7 @@ def test_potential_field_goes_around_a_sphere_keeping_the_orientation():
     clearance = np.linalg.norm(sphere_centres - centre, axis=1) - radius - prim.params.hand_radius_m
     assert clearance.min() > -0.01  # the hand's sphere (nearly) never entered the obstacle's
     assert (p[0, 0] - p[:, 0]).max() > 0.05  # it went around in -x, not through
-    tilt = max(np.linalg.norm(planning.rotation_error(r, rot0)) for r in rots)
+    tilt = max(np.linalg.norm(rotation_error(r, rot0)) for r in rots)
     assert tilt < ORIENTATION_TOL_RAD  # the field kept the orientation
     _assert_at(cell, "right", target)
 

@@ -19,6 +19,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from common.geometry import down_rotation, quat_to_rot
 from common.messages import HandCommand
 from services.arm.kinematics import LIMIT_MARGIN_RAD, damped_pinv_solve
 from services.executor.harness import InProcessCell
@@ -75,13 +76,6 @@ def cap_truth(cell: InProcessCell):
     cap = truth.caps[0]
     pose = next(o.pose for o in truth.objects if o.name == cap.name)
     return np.array(pose), cap
-
-
-def down_rotation(yaw: float) -> np.ndarray:
-    """(3, 3) hand orientation for a top approach: hand z down, hand x at ``yaw`` in the base xy plane."""
-    x = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-    z = np.array([0.0, 0.0, -1.0])
-    return np.column_stack([x, np.cross(z, x), z])
 
 
 def solve_ik(kin, q0, pos, rot, pref, iters: int = 300, k_null: float = 0.2) -> np.ndarray:
@@ -149,7 +143,7 @@ def assert_cap_removed(cell: InProcessCell, run, side: str = "right") -> None:
     assert cap.free, cap
     assert cap.rise_m > REMOVED_RISE_M, cap
     hand = cell.tick_of(side)
-    rot = _rot(hand.arm.ee_pose[3:])
+    rot = quat_to_rot(hand.arm.ee_pose[3:])
     # the middle of the pinching fingers (the SDH2's is off its hand frame's origin)
     p = np.array(hand.arm.ee_pose[:3]) + rot @ np.array([*FINGERS_CENTRE[(KIND_OF_SIDE[side], "pinch")], 0.0])
     z = rot[:, 2]
@@ -158,13 +152,6 @@ def assert_cap_removed(cell: InProcessCell, run, side: str = "right") -> None:
     assert np.linalg.norm(across) < HELD_TOL_M, f"cap {np.linalg.norm(across) * 1e3:.1f} mm off the hand axis"
     pinching = [f for f in hand.hand.fingers if f.in_contact]
     assert len(pinching) >= 2, hand.hand.fingers
-
-
-def _rot(q) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
 # ------------------------------------------------------------------ parameters and bad input

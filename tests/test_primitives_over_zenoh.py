@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 
 from common import keys
+from common.geometry import down_rotation, rot_to_quat, yaw_of
 from common.messages import (
     ArmState,
     HandCommand,
@@ -249,32 +250,9 @@ def cell(tmp_path_factory):
 # ------------------------------------------------------------------ scene geometry
 
 
-def down_rotation(yaw: float) -> np.ndarray:
-    """(3, 3) hand orientation for a top approach: hand z down, hand x at ``yaw`` in the base xy plane."""
-    x = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-    z = np.array([0.0, 0.0, -1.0])
-    return np.column_stack([x, np.cross(z, x), z])
-
-
-def rot_to_quat(r: np.ndarray) -> list[float]:
-    """(w, x, y, z) of a rotation matrix (3, 3)."""
-    w = math.sqrt(max(0.0, 1.0 + r[0, 0] + r[1, 1] + r[2, 2])) / 2
-    x = math.copysign(math.sqrt(max(0.0, 1.0 + r[0, 0] - r[1, 1] - r[2, 2])) / 2, r[2, 1] - r[1, 2])
-    y = math.copysign(math.sqrt(max(0.0, 1.0 - r[0, 0] + r[1, 1] - r[2, 2])) / 2, r[0, 2] - r[2, 0])
-    z = math.copysign(math.sqrt(max(0.0, 1.0 - r[0, 0] - r[1, 1] + r[2, 2])) / 2, r[1, 0] - r[0, 1])
-    return [w, x, y, z]
-
-
-def yaw_of(q) -> float:
-    w, x, y, z = q
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-
-
 def home_yaw(c: Cell) -> float:
     """Yaw of the hand x axis at home (the hand points down there)."""
-    q = c.state().ee_pose[3:]
-    w, x, y, z = q
-    return math.atan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+    return yaw_of(c.state().ee_pose[3:])
 
 
 def top_approach(c: Cell, scenario: str, offset_m: float = 0.0) -> list[float]:
@@ -285,7 +263,7 @@ def top_approach(c: Cell, scenario: str, offset_m: float = 0.0) -> list[float]:
         yaw = (yaw_of(obj[3:]) + math.pi / 2 + math.pi / 2) % math.pi - math.pi / 2
     rot = down_rotation(yaw)
     pos = obj[:3] + [0, 0, TOP_M[scenario] + FINGER_LENGTH_M + CLEARANCE_M] + offset_m * rot[:, 0]
-    return [*pos, *rot_to_quat(rot)]
+    return [*pos, *rot_to_quat(rot).tolist()]
 
 
 def grasp_and_lift(c: Cell, scenario: str, primitive: str, offset_m: float = 0.0, **params):
@@ -467,7 +445,7 @@ def hand_over_cap(c: Cell) -> None:
     the arm's own links.
     """
     cap_pose, _ = cap_of(c)
-    rot = unscrew_scene.down_rotation(unscrew_scene.GRASP_YAW_RAD[SIDE])
+    rot = down_rotation(unscrew_scene.GRASP_YAW_RAD[SIDE])
     centre = np.array([*FINGERS_CENTRE[(KIND_OF_SIDE[SIDE], "pinch")], 0.0])
     grasp = cap_pose[:3] + [0.0, 0.0, unscrew_scene.GRASP_HEIGHT_M[SIDE]] - rot @ centre
     c.hand(HandCommand(stamp_ns=0, tick=0, mode="preshape", preshape="pinch",

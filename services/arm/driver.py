@@ -22,6 +22,7 @@ import threading
 import numpy as np
 import ruckig
 
+from common.geometry import rot_to_quat
 from common.messages import (
     ArmHwCommand,
     ArmHwState,
@@ -39,7 +40,6 @@ from services.arm.kinematics import (
     ArmFrames,
     ArmKinematics,
     cross3,
-    rotation_to_quat_wxyz,
 )
 
 NS = 1_000_000_000
@@ -203,7 +203,7 @@ class ArmDriver:
             wrench = wrench_raw - self._tare
             rot = frames.hand_rot
             wrench_base = np.concatenate([rot @ wrench[:3], rot @ wrench[3:]])
-            pose = np.concatenate([frames.hand_pos, rotation_to_quat_wxyz(rot)])
+            pose = np.concatenate([frames.hand_pos, rot_to_quat(rot)])
             return ArmState(stamp_ns=st.stamp_ns, tick=st.tick, side=self.side, q=tuple(st.q),
                             qd=tuple(st.qd), ee_pose=tuple(pose.tolist()), wrench=tuple(wrench.tolist()),
                             wrench_base=tuple(wrench_base.tolist()), mode=self._mode, limited=self._limited)

@@ -103,13 +103,6 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
-def rotation_to_quat_wxyz(rot: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation -> (4,) unit quaternion (w, x, y, z) with w >= 0."""
-    quat = np.empty(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rot, dtype=float).reshape(9))
-    return -quat if quat[0] < 0 else quat
-
-
 def _se3(pos: np.ndarray, xmat: np.ndarray) -> pin.SE3:
     return pin.SE3(np.asarray(xmat, dtype=float).reshape(3, 3).copy(), np.asarray(pos, dtype=float).copy())
 

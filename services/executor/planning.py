@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 
 from common.cell import SIDES, cell_spec
+from common.geometry import quat_to_rot, rot_to_quat, rotation_error
 from services.arm.kinematics import LIMIT_MARGIN_RAD, N_JOINTS, ArmKinematics
 
 #: Joint-space step between collision checks along a path segment (rad, max-norm).
@@ -52,31 +53,6 @@ MAX_CLOUD_GEOMS = 400
 
 class PlanningError(RuntimeError):
     """The planner (or the IK before it) found no path; the text says why."""
-
-
-# ------------------------------------------------------------------ rotations
-
-
-def quat_to_rot(quat_wxyz: Sequence[float]) -> np.ndarray:
-    """(4,) quaternion (w, x, y, z), any norm > 0 -> (3, 3) rotation."""
-    q = np.asarray(quat_wxyz, dtype=float)
-    q = q / np.linalg.norm(q)
-    rot = np.empty(9)
-    mujoco.mju_quat2Mat(rot, q)
-    return rot.reshape(3, 3)
-
-
-def rotation_error(rot_target: np.ndarray, rot_current: np.ndarray) -> np.ndarray:
-    """(3,) rotation vector (rad, base frame) that turns ``rot_current`` into ``rot_target``."""
-    rel = rot_target @ rot_current.T
-    quat = np.empty(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rel).reshape(9))
-    if quat[0] < 0:
-        quat = -quat
-    s = float(np.linalg.norm(quat[1:]))
-    if s < 1e-12:
-        return np.zeros(3)
-    return 2.0 * math.atan2(s, quat[0]) * quat[1:] / s
 
 
 # ------------------------------------------------------------------ obstacles
@@ -218,10 +194,8 @@ def _add_obstacle_geoms(spec: mujoco.MjSpec, obstacles: Sequence[Obstacle]) -> N
             world.add_geom(name=f"plan_obstacle_{i}", type=mujoco.mjtGeom.mjGEOM_SPHERE,
                            size=[ob.radius, 0, 0], pos=ob.center.tolist())
         elif isinstance(ob, Box):
-            quat = np.empty(4)
-            mujoco.mju_mat2Quat(quat, np.ascontiguousarray(ob.rot).reshape(9))
             world.add_geom(name=f"plan_obstacle_{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=ob.half.tolist(),
-                           pos=ob.center.tolist(), quat=quat.tolist())
+                           pos=ob.center.tolist(), quat=rot_to_quat(ob.rot).tolist())
         else:
             step = max(1, math.ceil(len(ob.points) / MAX_CLOUD_GEOMS))
             for k, p in enumerate(ob.points[::step]):

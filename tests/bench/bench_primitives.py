@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import os
 import sys
 import tempfile
@@ -33,10 +32,10 @@ import threading
 import time
 from pathlib import Path
 
-import mujoco
 import numpy as np
 
 from common import keys
+from common.geometry import axis_angle, down_rotation, rot_to_quat
 from common.messages import ArmState, ClockTick, ResetReply, ResetRequest, TruthState
 from common.service import Bus
 from services.executor.cli import run_primitive
@@ -52,7 +51,7 @@ from tests.test_primitive_grasp import (
     lift_relative_motion,
     run_grasp,
 )
-from tests.test_primitive_unscrew import GRASP_HEIGHT_M, GRASP_YAW_RAD, PRE_GRASP_LIFT_M, down_rotation
+from tests.test_primitive_unscrew import GRASP_HEIGHT_M, GRASP_YAW_RAD, PRE_GRASP_LIFT_M
 from tests.zenoh_helpers import Service, peer, router, wait_alive
 
 SIDE = "right"
@@ -151,12 +150,6 @@ class Watch:
             s.undeclare()
 
 
-def _quat(rot: np.ndarray) -> list[float]:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.asarray(rot, dtype=float).reshape(9))
-    return q.tolist()
-
-
 def _reset(bus: Bus, watch: Watch, scenario: str) -> tuple[ArmState, TruthState]:
     request = ResetRequest(scenario=scenario, seed=0)
     reply = bus.query(keys.sim_reset(CELL), request, ResetReply, timeout_s=30.0)
@@ -226,7 +219,7 @@ def primitive_rates() -> dict:
                 rot = down_rotation(GRASP_YAW_RAD[SIDE])
                 centre = np.array([*FINGERS_CENTRE[(KIND_OF_SIDE[SIDE], "pinch")], 0.0])
                 over = cap + [0.0, 0.0, GRASP_HEIGHT_M[SIDE]] - rot @ centre
-                quat = _quat(rot)
+                quat = rot_to_quat(rot).tolist()
                 above_cap = [*(over + [0.0, 0.0, PRE_GRASP_LIFT_M]).tolist(), *quat]
                 runs["transport (over the cap)"] = _run(session, "transport", {
                     "target": [*over.tolist(), *quat], "waypoints": [above_cap], "timeout_s": 10.0})
@@ -246,15 +239,6 @@ def primitive_rates() -> dict:
 # ------------------------------------------------------------------ part 2: robust vs naive grasp
 
 
-def _axis_rot(axis: int, angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    i, j = [(1, 2), (0, 2), (0, 1)][axis]
-    r = np.eye(3)
-    r[i, i] = r[j, j] = c
-    r[i, j], r[j, i] = (-s, s) if axis != 1 else (s, -s)
-    return r
-
-
 def approach_errors(n: int, seed: int = GRASP_SEED) -> list[tuple[np.ndarray, np.ndarray]]:
     """``n`` draws of (position error (3,) m, rotation error (3, 3)): |e| ~ U(0, max) per axis, random signs.
 
@@ -266,7 +250,7 @@ def approach_errors(n: int, seed: int = GRASP_SEED) -> list[tuple[np.ndarray, np
     for _ in range(n):
         pos = rng.uniform(0.0, POS_ERROR_M, 3) * rng.choice([-1.0, 1.0], 3)
         ang = np.radians(rng.uniform(0.0, ROT_ERROR_DEG, 3)) * rng.choice([-1.0, 1.0], 3)
-        rot = _axis_rot(0, ang[0]) @ _axis_rot(1, ang[1]) @ _axis_rot(2, ang[2])
+        rot = axis_angle((1, 0, 0), ang[0]) @ axis_angle((0, 1, 0), ang[1]) @ axis_angle((0, 0, 1), ang[2])
         out.append((pos, rot))
     return out
 

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from common.geometry import quat_to_rot, rotation_error
 from common.messages import HandCommand
 from services.executor.conditions import Condition, Measure
 from services.executor.primitive import (
@@ -59,29 +60,6 @@ def unit(v, name: str) -> np.ndarray:
     if a.shape != (3,) or n < 1e-6:
         raise ParamError(f"{name} = {list(v)!r}: need a non-zero 3-vector")
     return a / n
-
-
-def quat_to_rot(q) -> np.ndarray:
-    """(qw, qx, qy, qz) -> (3, 3) rotation matrix."""
-    w, x, y, z = (float(c) for c in q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def rotation_error(q_current, q_target) -> np.ndarray:
-    """Axis-angle (3,) rad, base frame, that turns ``q_current`` into ``q_target`` (both wxyz)."""
-    r = quat_to_rot(q_target) @ quat_to_rot(q_current).T
-    cos = max(-1.0, min(1.0, (np.trace(r) - 1.0) / 2.0))
-    angle = math.acos(cos)
-    if angle < 1e-9:
-        return np.zeros(3)
-    axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    s = np.linalg.norm(axis)
-    if s < 1e-9:  # 180 deg: any axis orthogonal to the fixed points; take the largest diagonal one
-        axis = np.sqrt(np.maximum((np.diag(r) + 1.0) / 2.0, 0.0))
-        s = np.linalg.norm(axis)
-    return axis / s * angle
 
 
 def clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
@@ -180,7 +158,7 @@ class ServoPrimitive(Primitive):
         """The twist that servoes to the approach pose, or None once it is reached."""
         target = self.common.approach
         dp = np.array(target[:3]) - position(tick)
-        dr = rotation_error(tick.arm.ee_pose[3:], target[3:])
+        dr = rotation_error(quat_to_rot(target[3:]), quat_to_rot(tick.arm.ee_pose[3:]))
         self.measurements["approach_error_m"] = float(np.linalg.norm(dp))
         if np.linalg.norm(dp) < APPROACH_TOL_M and np.linalg.norm(dr) < APPROACH_TOL_RAD:
             return None

@@ -32,6 +32,7 @@ import math
 
 import numpy as np
 
+from common.geometry import pose_parts, quat_to_rot
 from common.messages import HandCommand, HandState
 from services.executor.primitive import STOP, BaseEvent, Commands, Outcome, ParamError, Primitive, Tick, param
 from services.hand import hands
@@ -254,15 +255,10 @@ def _check_tick(tick: Tick) -> str | None:
 LINE_GAIN = 8.0
 
 
-def _pose_parts(tick: Tick) -> tuple[np.ndarray, np.ndarray]:
-    """Hand position (3,) m and rotation (3, 3) in the base frame."""
-    return np.asarray(tick.arm.ee_pose[:3], dtype=float), _quat_to_rot(*tick.arm.ee_pose[3:])
-
-
 def _keep_line(tick: Tick, origin: np.ndarray, direction: np.ndarray, v_hand: np.ndarray) -> np.ndarray:
     """``v_hand`` (3,) plus the hand-frame velocity that pulls the hand back onto the line
     through ``origin`` (base frame, m) along ``direction`` (hand frame, unit)."""
-    pos, rot = _pose_parts(tick)
+    pos, rot = pose_parts(tick.arm.ee_pose)
     d = rot @ direction
     e = origin - pos
     e_perp = e - d * float(d @ e)
@@ -448,7 +444,7 @@ class Grasp(Primitive):
         if p.alignment and off_centre and self.corrections["alignment"] < p.max_alignments:
             self.corrections["alignment"] += 1
             self.align_sign = 1.0 if ty > 0 else -1.0
-            self.align_from = _pose_parts(tick)[0]
+            self.align_from = pose_parts(tick.arm.ee_pose)[0]
             return self._enter(tick, "align", STOP)
         return self._start_sliding(tick)
 
@@ -458,7 +454,7 @@ class Grasp(Primitive):
         One correction moves ``align_step_m`` sideways; the approach then resumes from there.
         """
         p = self.params
-        pos, rot = _pose_parts(tick)
+        pos, rot = pose_parts(tick.arm.ee_pose)
         moved = abs(float((pos - self.align_from) @ rot[:, 0]))
         if moved >= p.align_step_m or self._in_phase_s(tick) > ALIGN_MAX_S:
             self.origin = pos  # the new line starts here, shifted sideways
@@ -470,13 +466,12 @@ class Grasp(Primitive):
         return self.ramp(v)
 
     def _base_direction(self, tick: Tick) -> np.ndarray:
-        qw, qx, qy, qz = tick.arm.ee_pose[3:]
-        rot = _quat_to_rot(qw, qx, qy, qz)
+        rot = quat_to_rot(tick.arm.ee_pose[3:])
         return rot @ self.direction
 
     def _start_sliding(self, tick: Tick) -> Commands:
         self.blocked_since = None
-        self.origin = _pose_parts(tick)[0]
+        self.origin = pose_parts(tick.arm.ee_pose)[0]
         speed = self.params.close_speed
         active = grasping_fingers(tick.hand)
         targets = tuple(speed if f in active else 0.0 for f in hands.KINDS[tick.hand.kind].fingers)
@@ -541,7 +536,7 @@ class Grasp(Primitive):
 
     def _shift(self, tick: Tick, w: np.ndarray) -> Commands:
         """Move the hand (closed on its measured position) to the finger-lost shift's target."""
-        pos, rot = _pose_parts(tick)
+        pos, rot = pose_parts(tick.arm.ee_pose)
         if self.shift_target is None:
             self.shift_target = pos + rot @ self.shift_left
         e = self.shift_target - pos
@@ -584,14 +579,6 @@ class Grasp(Primitive):
 def tick_period(emb) -> float:
     """Control period of the embodiment (s); 2 ms when unknown."""
     return float(getattr(emb, "period_s", 0.0) or 0.002)
-
-
-def _quat_to_rot(w: float, x: float, y: float, z: float) -> np.ndarray:
-    """(3, 3) rotation of a unit quaternion (w, x, y, z)."""
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 # ------------------------------------------------------------------ naive grasp

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import ruckig
 
+from common.geometry import pose_parts, rotation_error
 from services.arm.kinematics import ArmKinematics
 from services.executor.planning import (
     JointPlanner,
@@ -44,8 +45,6 @@ from services.executor.planning import (
     PlanningError,
     joint_bounds_for_cartesian_limits,
     parse_obstacles,
-    quat_to_rot,
-    rotation_error,
 )
 from services.executor.primitive import (
     STOP,
@@ -161,10 +160,6 @@ class TransportParams:
             raise ParamError(f"transport: {e}") from None
 
 
-def _pose_arrays(pose) -> tuple[np.ndarray, np.ndarray]:
-    return np.asarray(pose[:3], dtype=float), quat_to_rot(pose[3:])
-
-
 def _limits(values: tuple[float, ...]) -> np.ndarray | None:
     arr = np.asarray(values, dtype=float)
     return arr if np.any(arr > 0) else None
@@ -215,7 +210,7 @@ class Transport(Primitive):
                                   "transport: no target (set 'target' or 'approach')")
             return STOP
         goals = [*p.waypoints, target]
-        self.legs = [_Leg(*_pose_arrays(g), final=(i == len(goals) - 1)) for i, g in enumerate(goals)]
+        self.legs = [_Leg(*pose_parts(g), final=(i == len(goals) - 1)) for i, g in enumerate(goals)]
         self.leg = 0
         self._twist = np.zeros(6)
         self._acc = np.zeros(6)
@@ -253,7 +248,7 @@ class Transport(Primitive):
         fixed = self._fixed_axes()
         if not fixed.any():
             return None
-        pos, rot = _pose_arrays(tick.arm.ee_pose)
+        pos, rot = pose_parts(tick.arm.ee_pose)
         tol = np.array([self.params.position_tolerance_m] * 3 + [self.params.orientation_tolerance_rad] * 3)
         for i, leg in enumerate(self.legs):
             err = np.concatenate([leg.pos - pos, rotation_error(leg.rot, rot)])
@@ -268,7 +263,7 @@ class Transport(Primitive):
         return None
 
     def _errors(self, tick: Tick, leg: _Leg) -> tuple[np.ndarray, float, float]:
-        pos, rot = _pose_arrays(tick.arm.ee_pose)
+        pos, rot = pose_parts(tick.arm.ee_pose)
         err = np.concatenate([leg.pos - pos, rotation_error(leg.rot, rot)])
         return err, float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
 
@@ -399,7 +394,7 @@ class Transport(Primitive):
         p = self.params
         if not self.obstacles or p.repulsion_gain <= 0:
             return np.zeros(3)
-        pos, rot = _pose_arrays(tick.arm.ee_pose)
+        pos, rot = pose_parts(tick.arm.ee_pose)
         centre = pos + rot[:, 2] * p.hand_center_offset_m
         v = np.zeros(3)
         for ob in self.obstacles:

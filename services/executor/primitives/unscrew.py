@@ -45,6 +45,7 @@ import math
 
 import numpy as np
 
+from common.geometry import axis_angle, quat_to_rot, rotation_error, rotation_vector
 from common.messages import HandCommand, HandState
 from services.executor.primitive import (
     STOP,
@@ -56,7 +57,7 @@ from services.executor.primitive import (
     Tick,
     param,
 )
-from services.executor.primitives.basic import clip_norm, quat_to_rot, rotation_error
+from services.executor.primitives.basic import clip_norm
 from services.hand import hands
 
 #: Position and orientation gains of the Cartesian pose servo, 1/s.
@@ -156,22 +157,6 @@ class UnscrewParams:
 
 def _hand_cmd(mode: str, **kw) -> HandCommand:
     return HandCommand(stamp_ns=0, tick=0, mode=mode, source="unscrew", **kw)
-
-
-def _axis_angle(rot: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation (3, 3) by ``angle`` rad about unit ``axis`` (3,) applied to ``rot`` (base frame)."""
-    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    turn = np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
-    return turn @ rot
-
-
-def _rot_to_quat(r: np.ndarray) -> tuple[float, float, float, float]:
-    """(3, 3) rotation -> (qw, qx, qy, qz)."""
-    w = math.sqrt(max(0.0, 1.0 + r[0, 0] + r[1, 1] + r[2, 2])) / 2.0
-    x = math.copysign(math.sqrt(max(0.0, 1.0 + r[0, 0] - r[1, 1] - r[2, 2])) / 2.0, r[2, 1] - r[1, 2])
-    y = math.copysign(math.sqrt(max(0.0, 1.0 - r[0, 0] + r[1, 1] - r[2, 2])) / 2.0, r[0, 2] - r[2, 0])
-    z = math.copysign(math.sqrt(max(0.0, 1.0 - r[0, 0] - r[1, 1] + r[2, 2])) / 2.0, r[1, 0] - r[0, 1])
-    return (w, x, y, z)
 
 
 def _profile(goal: float, speed: float, accel: float, t: float) -> tuple[float, float]:
@@ -323,7 +308,7 @@ class _Unscrew(Primitive):
         """Base-frame twist toward the pose (``pos`` (3,) m, ``rot`` (3, 3)), plus feed-forward."""
         here = np.asarray(tick.arm.ee_pose[:3])
         v = clip_norm(SERVO_GAIN * (pos - here), v_max)
-        w = clip_norm(ROTATION_GAIN * rotation_error(tick.arm.ee_pose[3:], _rot_to_quat(rot)), w_max)
+        w = clip_norm(ROTATION_GAIN * rotation_error(rot, quat_to_rot(tick.arm.ee_pose[3:])), w_max)
         if v_ff is not None:
             v = v + v_ff
         if w_ff is not None:
@@ -332,7 +317,7 @@ class _Unscrew(Primitive):
 
     def _pose_error(self, tick: Tick) -> tuple[float, float]:
         e_pos = float(np.linalg.norm(self.home_pos - np.asarray(tick.arm.ee_pose[:3])))
-        e_rot = float(np.linalg.norm(rotation_error(tick.arm.ee_pose[3:], self.home_quat)))
+        e_rot = float(np.linalg.norm(rotation_error(self.home_rot, quat_to_rot(tick.arm.ee_pose[3:]))))
         return e_pos, e_rot
 
     def _measure(self, tick: Tick, **extra: float) -> dict[str, float]:
@@ -416,7 +401,7 @@ class _Unscrew(Primitive):
         return Commands(twist=(0.0,) * 6, tare=True)
 
     def _twist_target(self, angle: float) -> tuple[np.ndarray, np.ndarray]:
-        rot = _axis_angle(self.twist_rot0, self.twist_axis, angle)
+        rot = axis_angle(self.twist_axis, angle) @ self.twist_rot0
         turn = rot @ self.twist_rot0.T
         return self.pivot + turn @ (self.twist_pos0 - self.pivot), rot
 
@@ -436,7 +421,7 @@ class _Unscrew(Primitive):
         goal = math.radians(p.twist_angle_deg)
         angle, speed = _profile(goal, p.twist_speed_rad_s, TWIST_ACCEL_RAD_S2, self._in_phase_s(tick))
         rel = quat_to_rot(tick.arm.ee_pose[3:]) @ self.twist_rot0.T
-        turned = float(np.dot(rotation_error((1.0, 0.0, 0.0, 0.0), _rot_to_quat(rel)), self.twist_axis))
+        turned = float(np.dot(rotation_vector(rel), self.twist_axis))
         self._measure(tick, torque_nm=torque, turned_rad=turned)
         end_s = _duration(goal, p.twist_speed_rad_s, TWIST_ACCEL_RAD_S2) + TWIST_OVERTIME_S
         over = self._in_phase_s(tick) > end_s
