@@ -104,6 +104,7 @@ def _sources_digest(cell: str) -> str:
     """Hash of every model source and of this exporter, so a generated file never outlives an edit."""
     h = hashlib.sha256(mujoco.__version__.encode())
     h.update(Path(__file__).read_bytes())
+    h.update((Path(__file__).parent / "geometry.py").read_bytes())  # the exporter's quaternions
     for p in sorted(MODELS_DIR.rglob("*.xml")):
         h.update(str(p.relative_to(MODELS_DIR)).encode())
         h.update(p.read_bytes())
