@@ -4,7 +4,7 @@ Every key a service publishes, subscribes to or queries is built here; no other
 module writes a key string inline.  The space is rooted at ``mp/<cell>`` so that
 several cells share one router (``mp/cell0/...``, ``mp/cell1/...``).
 
-Layout (``{c}`` = cell id, ``{s}`` = arm side ``right`` | ``left``)::
+Layout (``{c}`` = cell id, ``{s}`` = arm side ``right`` | ``left`` | ``arm``)::
 
     mp/{c}/alive/{service}                 liveliness token of every service
     mp/{c}/clock                           ClockTick, published by sim every control period
@@ -32,7 +32,9 @@ Layout (``{c}`` = cell id, ``{s}`` = arm side ``right`` | ``left``)::
 from __future__ import annotations
 
 ROOT = "mp"
-SIDES = ("right", "left")
+SIDES = ("right", "left")  # the torso's arms
+#: every arm side a cell may have (``arm``: the one arm of a one-arm cell such as ``panda``)
+ALL_SIDES = ("right", "left", "arm")
 ARM_COMMAND_KINDS = ("twist", "joint_velocity", "trajectory")
 #: Lockstep scope of the simulator itself: its members are the device drivers.
 SIM_SCOPE = "sim"
@@ -162,6 +164,7 @@ def last_chunk(key: str) -> str:
 #    mp/{c}/executor/{s}/run                queryable RunRequest -> RunReply
 #    mp/{c}/executor/{s}/cancel             queryable CancelRequest -> CancelReply
 #    mp/{c}/executor/{s}/vocabulary         queryable -> Vocabulary
+#    mp/{c}/executor/{s}/execution          queryable ExecutionQuery -> ExecutionStatus
 #    mp/{c}/executor/{s}/feedback           PrimitiveFeedback stream
 #    mp/{c}/executor/{s}/result             PrimitiveResult
 #    mp/{c}/vocabulary/{s}                  liveliness: an executor offers the vocabulary of arm s
@@ -182,6 +185,10 @@ def executor_cancel(c: str, side: str) -> str:
 
 def executor_vocabulary(c: str, side: str) -> str:
     return f"{cell(c)}/executor/{side}/vocabulary"
+
+
+def executor_execution(c: str, side: str) -> str:
+    return f"{cell(c)}/executor/{side}/execution"
 
 
 def executor_feedback(c: str, side: str) -> str:

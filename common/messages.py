@@ -379,6 +379,23 @@ class CancelReply:
     stamp_ns: int = 0  # sim time of the executor's last state when the cancel arrived
 
 
+@message("mp.ExecutionQuery")
+class ExecutionQuery:
+    """Ask an executor about one execution (e.g. a restarted broker about the primitive it had started)."""
+    execution_id: str
+
+
+@message("mp.ExecutionStatus")
+class ExecutionStatus:
+    """What an executor knows of an execution: ``pending`` | ``running`` | ``done`` (with its result) |
+    ``unknown`` (never seen, or forgotten: the executor restarted, or keeps only its latest results)."""
+    execution_id: str
+    state: str
+    primitive: str = ""
+    result: PrimitiveResult | None = None
+    stamp_ns: int = 0  # sim time of the executor's last state when it answered
+
+
 @message("mp.Vocabulary")
 class Vocabulary:
     """The primitives of one embodiment; ``document_json``: one entry per primitive (see vocabulary.py)."""

@@ -23,6 +23,8 @@ import pytest
 from common import codec, keys
 from common.messages import (
     CancelReply,
+    ExecutionQuery,
+    ExecutionStatus,
     PrimitiveResult,
     RunReply,
     RunRequest,
@@ -46,6 +48,7 @@ class FakeExecutor:
         self.calls: list[tuple[str, dict]] = []
         self.script: dict[str, deque] = {}
         self.cancelled = threading.Event()
+        self.executions: dict[str, PrimitiveResult | None] = {}  # id -> its result, None while it runs
         voc = vocabulary.build(vocabulary.embodiment_for("torso/right"))
         self.voc = Vocabulary(
             embodiment="torso/right",
@@ -58,6 +61,7 @@ class FakeExecutor:
             session.declare_queryable(keys.executor_vocabulary(CELL, "right"), lambda q: reply(q, self.voc)),
             session.declare_queryable(keys.executor_run(CELL, "right"), self._run),
             session.declare_queryable(keys.executor_cancel(CELL, "right"), self._cancel),
+            session.declare_queryable(keys.executor_execution(CELL, "right"), self._execution),
         ]
         self.pub = session.declare_publisher(keys.executor_result(CELL, "right"))
         self.token = session.liveliness().declare_token(keys.alive(CELL, "executor-right"))
@@ -65,6 +69,7 @@ class FakeExecutor:
     def _run(self, query) -> None:
         req = codec.decode(query.payload, RunRequest)
         self.calls.append((req.primitive, json.loads(req.params_json)))
+        self.executions[req.execution_id] = None
         reply(query, RunReply(accepted=True, execution_id=req.execution_id))
         event, delay = (
             (self.script.get(req.primitive) or deque([("success", 0.0)])).popleft()
@@ -89,7 +94,18 @@ class FakeExecutor:
             duration_s=0.1,
             ticks=50,
         )
+        if req.execution_id in self.executions:  # else forgotten: the executor "restarted"
+            self.executions[req.execution_id] = result
         self.pub.put(codec.encode(result), encoding=codec.encoding(PrimitiveResult))
+
+    def _execution(self, query) -> None:
+        ex_id = codec.decode(query.payload, ExecutionQuery).execution_id
+        if ex_id not in self.executions:
+            reply(query, ExecutionStatus(execution_id=ex_id, state="unknown"))
+            return
+        result = self.executions[ex_id]
+        reply(query, ExecutionStatus(execution_id=ex_id, state="running" if result is None else "done",
+                                     result=result))
 
     def _cancel(self, query) -> None:
         self.cancelled.set()
@@ -191,14 +207,14 @@ def test_one_plan_per_arm_and_cancel_preempts_the_running_primitive(cell):
     assert again.returncode == 1 and "is not running (done)" in again.stdout
 
 
-def test_a_broker_killed_mid_plan_restarts_with_the_plan_interrupted_where_it_stood(cell):
+def _kill_mid_grasp(cell, grasp_s: float) -> tuple[str, str]:
+    """A finished plan, then one whose grasp takes ``grasp_s``: the broker killed (-9) during that grasp."""
     endpoint, session, fake, broker, tmp_path = cell
     done = mp(
         endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/right", *INPUTS, "--wait"
     )
     done_id = done.stdout.split()[1]
-    fake.script["carry"] = deque()
-    fake.script["grasp"] = deque([("success", 30.0)])
+    fake.script["grasp"] = deque([("success", grasp_s)])
     started = mp(endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/right", *INPUTS)
     plan_id = started.stdout.split()[1]
     deadline = time.monotonic() + 20
@@ -207,15 +223,54 @@ def test_a_broker_killed_mid_plan_restarts_with_the_plan_interrupted_where_it_st
         time.sleep(0.05)
     os.kill(broker.proc.pid, signal.SIGKILL)
     broker.proc.wait()
+    return done_id, plan_id
+
+
+def _plans_after(endpoint: str, plan_id: str, timeout_s: float = 60.0) -> dict[str, dict]:
+    """Every plan by id, once ``plan_id`` is no longer running."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        plans = {p["id"]: p for p in json.loads(mp(endpoint, "plans", "--json").stdout)}
+        if plans[plan_id]["status"] != "running" or time.monotonic() > deadline:
+            return plans
+        time.sleep(0.3)
+
+
+def test_a_broker_killed_mid_primitive_resumes_the_plan_by_waiting_for_that_execution(cell):
+    endpoint, session, fake, _, tmp_path = cell
+    done_id, plan_id = _kill_mid_grasp(cell, grasp_s=6.0)
     restarted = Service("services.broker", ["--db", str(tmp_path / "plans.sqlite")], endpoint, CELL, tmp_path)
     try:
         assert wait_alive(session, keys.alive(CELL, "broker"), 30), restarted.log()
-        plans = {p["id"]: p for p in json.loads(mp(endpoint, "plans", "--json").stdout)}
+        plans = _plans_after(endpoint, plan_id)
         assert plans[done_id]["status"] == "done" and plans[done_id]["outcome"] == "success"
+        resumed = plans[plan_id]
+        assert (resumed["status"], resumed["outcome"]) == ("done", "success"), resumed
+        kinds = [(e["kind"], e["name"]) for e in resumed["events"]]
+        assert ("resumed", "resumed") in kinds, kinds
+        entered = [name for kind, name in kinds if kind == "entered"]
+        assert entered == ["to_object", "grasp", "carry", "put_down", "let_go"], entered
+        # the grasp under way was waited for, not sent again
+        assert [p for p, _ in fake.calls[5:]] == ["transport", "grasp", "transport", "place", "release"]
+    finally:
+        assert restarted.stop() == 0, restarted.log()
+
+
+def test_a_plan_whose_execution_the_executor_forgot_is_marked_interrupted_and_not_rerun(cell):
+    endpoint, session, fake, _, tmp_path = cell
+    done_id, plan_id = _kill_mid_grasp(cell, grasp_s=30.0)
+    fake.executions.clear()  # the executor restarted too: it knows nothing of the grasp
+    restarted = Service("services.broker", ["--db", str(tmp_path / "plans.sqlite")], endpoint, CELL, tmp_path)
+    try:
+        assert wait_alive(session, keys.alive(CELL, "broker"), 30), restarted.log()
+        plans = _plans_after(endpoint, plan_id)
+        assert plans[done_id]["status"] == "done"
         cut = plans[plan_id]
         assert cut["status"] == "interrupted", cut
         assert "stood at pick_and_place/grasp" in cut["message"]
+        assert "has no record of execution" in cut["message"]
         assert [e["name"] for e in cut["events"] if e["kind"] == "entered"] == ["to_object", "grasp"]
+        assert len(fake.calls) == 7  # nothing was run again
     finally:
         assert restarted.stop() == 0, restarted.log()
 

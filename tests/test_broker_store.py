@@ -101,8 +101,11 @@ def test_a_writer_killed_mid_stream_leaves_whole_records_and_running_plans_are_i
         assert seqs == list(range(len(seqs)))
     running = [r.id for r in plans if r.status == "running"]
     assert running  # the even ones and the one under way
-    assert store.interrupt_running(stamp_ns=10**12) == running
+    assert [r.id for r in store.running()] == running
+    for pid in running:
+        store.interrupt(pid, "test", stamp_ns=10**12)
     rec = store.get(running[-1])
-    assert rec.status == "interrupted" and "the broker stopped while the plan stood at t/n" in rec.message
+    assert rec.status == "interrupted" and rec.message.startswith("the broker stopped while the plan stood at t/n")
+    assert rec.message.endswith("not resumed: test")
     assert json.dumps(rec.state)  # the last saved state is kept, to show where it stood
     assert all(r.status in ("done", "interrupted") for r in store.plans())

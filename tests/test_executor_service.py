@@ -23,6 +23,8 @@ from common.messages import (
     ArmState,
     CancelReply,
     CancelRequest,
+    ExecutionQuery,
+    ExecutionStatus,
     PrimitiveFeedback,
     PrimitiveResult,
     RunReply,
@@ -112,6 +114,11 @@ def run_request(bus: Bus, primitive: str, **params) -> RunReply:
     return bus.query(keys.executor_run(CELL, SIDE), request, RunReply, timeout_s=10.0)
 
 
+def execution(bus: Bus, execution_id: str) -> ExecutionStatus:
+    return bus.query(keys.executor_execution(CELL, SIDE), ExecutionQuery(execution_id=execution_id),
+                     ExecutionStatus)
+
+
 def mp(endpoint: str, *args: str, timeout_s: float = 240.0) -> subprocess.CompletedProcess:
     env = {**os.environ, "MP_CONNECT": endpoint, "MP_CELL": CELL}
     return subprocess.run([sys.executable, "-m", "common.cli", *args], cwd=ROOT, env=env, capture_output=True,
@@ -194,11 +201,16 @@ def test_cancel_stops_the_arm_at_once_and_reports_preempted(cell):
             time.sleep(0.02)
         else:
             pytest.fail("explore never got moving")
+        assert execution(bus, reply.execution_id).state == "running"
         cancelled = bus.query(keys.executor_cancel(CELL, SIDE),
                               CancelRequest(execution_id=reply.execution_id), CancelReply)
         assert cancelled.ok, cancelled.message
         result = follow.results.get(timeout=30)
         assert result.event == "preempted" and result.execution_id == reply.execution_id
+        # the executor keeps the result for whoever asks later (a restarted broker)
+        kept = execution(bus, reply.execution_id)
+        assert (kept.state, kept.result) == ("done", result)
+        assert execution(bus, "no-such-run").state == "unknown"
         assert result.stamp_ns - cancelled.stamp_ns <= CANCEL_STOP_S * 1e9
         time.sleep(0.5)
         with follow.lock:

@@ -18,6 +18,7 @@ in the loop.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -69,6 +70,7 @@ LIFT_M = 0.10
 ABOVE_M = 0.08  # the hand comes down onto an approach pose from this much above it
 
 # -- tolerances, in units
+KNOCKED_M = 0.005  # an approach that moved the object more than this knocked it
 ROSE_MIN_M = 0.07  # an object that rose this much of the 10 cm lift went up in the hand
 STAYED_M = 0.01  # an object that rose less than this stayed on the table
 PLACE_STOP_TOL_M = 0.002  # place stops within this of where the contact began
@@ -282,9 +284,20 @@ def grasp_and_lift(c: Cell, scenario: str, primitive: str, offset_m: float = 0.0
     """Reset to ``scenario``, transport to the approach, grasp, lift 10 cm; (result, object rise m)."""
     c.reset(scenario)
     approach = top_approach(c, scenario, offset_m)
+    start = c.object_pose()
     c.approach(approach)
     before = c.object_pose()
+    # what a failed grasp needs to be told apart: the object knocked on the way, or the hand elsewhere
+    moved = float(np.linalg.norm(before[:3] - start[:3]))
+    assert moved < KNOCKED_M, f"the approach moved the {scenario} object {moved * 1000:.1f} mm"
+    hand_xy = np.array(c.state().ee_pose[:2])
     result = c.run(primitive, approach=approach, timeout_s=60.0, **params)
+    if result.event != "success":
+        phases = [f.phase for f in c.feedback_of(result.execution_id)]
+        result = dataclasses.replace(result, message=(
+            f"{result.message} [hand xy {hand_xy.round(4).tolist()} vs object xy "
+            f"{before[:2].round(4).tolist()}, "
+            f"approach xy {np.round(approach[:2], 4).tolist()}; phases {sorted(set(phases))}]"))
     c.lift()
     after = c.object_pose()
     return result, float(after[2] - before[2])

@@ -3,6 +3,10 @@
 Each primitive node becomes a ``run`` query to ``mp/<cell>/executor/<side>/run`` and a wait for its
 result; a refusal (a parameter out of range once its references resolved, a busy arm) ends the node
 with the event ``failure`` and the refusal's reason, and so does an executor lost mid-primitive.
+
+Before it sends a ``run`` the executor calls ``on_start(execution_id)`` (the broker persists the id
+then); a broker restarted mid-primitive builds it with ``resume=execution_id``, and the first node it
+runs waits for that execution's result (``execution`` query) instead of starting it again.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import zenoh
 from common import codec, keys
 from common.messages import PrimitiveFeedback
 from services.broker.runner import NodeResult
-from services.executor.cli import run_primitive, side_of
+from services.executor.cli import attach_execution, run_primitive, side_of
 
 
 class BusExecutor:
@@ -34,6 +38,8 @@ class BusExecutor:
         embodiment: the embodiment's name.
         wall_timeout_s: wall seconds to wait for one primitive's result.
         on_feedback: called with the executor's feedback while a primitive runs.
+        on_start: called with the execution id just before a primitive is sent.
+        resume: the id of an execution already started: the first :meth:`run` waits for it.
     """
 
     def __init__(
@@ -43,12 +49,16 @@ class BusExecutor:
         embodiment: str,
         wall_timeout_s: float = 600.0,
         on_feedback: Callable[[PrimitiveFeedback], None] | None = None,
+        on_start: Callable[[str], None] | None = None,
+        resume: str = "",
     ):
         self.session, self.cell, self.embodiment = session, cell, embodiment
         self.side = side_of(embodiment)
         self.wall_timeout_s = wall_timeout_s
         self.on_feedback = on_feedback
         self.last_execution_id = ""
+        self.on_start = on_start or (lambda _id: None)
+        self.resume = resume
         self.token = keys.alive(cell, f"executor-{self.side}")
 
     def run(self, primitive: str, params: Mapping[str, Any]) -> NodeResult:
@@ -58,13 +68,33 @@ class BusExecutor:
             if sample.kind == zenoh.SampleKind.DELETE:
                 lost.set()
 
-        ex_id = uuid.uuid4().hex[:12]
-        self.last_execution_id = ex_id
+        ex_id, attach = (self.resume, True) if self.resume else (uuid.uuid4().hex[:12], False)
+        self.resume, self.last_execution_id = "", ex_id
         watch = self.session.liveliness().declare_subscriber(self.token, on_token)
         try:
-            answer, result = run_primitive(self.session, self.cell, self.side, primitive, dict(params),
-                                           self.wall_timeout_s, on_feedback=self.on_feedback,
-                                           execution_id=ex_id, abort=lost)
+            if attach:
+                answer, result = attach_execution(
+                    self.session,
+                    self.cell,
+                    self.side,
+                    ex_id,
+                    self.wall_timeout_s,
+                    on_feedback=self.on_feedback,
+                    abort=lost,
+                )
+            else:
+                self.on_start(ex_id)
+                answer, result = run_primitive(
+                    self.session,
+                    self.cell,
+                    self.side,
+                    primitive,
+                    dict(params),
+                    self.wall_timeout_s,
+                    on_feedback=self.on_feedback,
+                    execution_id=ex_id,
+                    abort=lost,
+                )
         except (TimeoutError, RuntimeError, codec.CodecError) as e:
             return NodeResult("failure", f"executor-{self.side} did not take {primitive}: {e}")
         finally:
@@ -72,11 +102,20 @@ class BusExecutor:
         if not answer.accepted:
             return NodeResult("failure", f"{self.embodiment} refused {primitive}: {answer.reason}")
         if result is not None:
-            return NodeResult(result.event, result.message, dict(result.measurements),
-                              json.loads(result.outputs_json or "{}"))
+            return NodeResult(
+                result.event,
+                result.message,
+                dict(result.measurements),
+                json.loads(result.outputs_json or "{}"),
+            )
         if lost.is_set():
-            return NodeResult("failure", f"executor-{self.side} was lost (its liveliness token went away) "
-                                         f"while it ran {primitive} (execution {ex_id})",
-                              outputs={"lost_executor": f"executor-{self.side}"})
-        return NodeResult("failure", f"{primitive} on {self.embodiment}: no result within "
-                                     f"{self.wall_timeout_s} s (execution {ex_id})")
+            return NodeResult(
+                "failure",
+                f"executor-{self.side} was lost (its liveliness token went away) "
+                f"while it ran {primitive} (execution {ex_id})",
+                outputs={"lost_executor": f"executor-{self.side}"},
+            )
+        return NodeResult(
+            "failure",
+            f"{primitive} on {self.embodiment}: no result within {self.wall_timeout_s} s (execution {ex_id})",
+        )

@@ -7,6 +7,14 @@ executor for its vocabulary (a nested query) before it answers.  Each accepted p
 thread of its own (``services.broker.runner.PlanRun`` through ``BusExecutor``); after every node the
 walk's state is written to the store (``services.broker.store``), so a restarted broker loses no plan.
 One plan at a time per embodiment: a second is refused while the first runs.
+
+Restart: every plan the store still has ``running`` is taken up again.  Its state says where the walk
+stood and, if a primitive was under way, that execution's id (saved before the ``run`` was sent).  The
+broker asks the executor about it (``execution`` query): still running or pending, the walk waits for
+its result; done, it takes the result as if it had seen it; with no execution under way (the broker died
+between two nodes) the walk goes on from its node.  A plan is marked ``interrupted``, with the reason,
+when the executor does not know the execution (it restarted too: the primitive may have half run, so it
+is not run again), or no executor of its embodiment answers within ``resume_wait_s``.
 """
 
 from __future__ import annotations
@@ -26,6 +34,8 @@ from common import codec, keys, tasks
 from common.messages import (
     CancelReply,
     CancelRequest,
+    ExecutionQuery,
+    ExecutionStatus,
     PlanCancelReply,
     PlanEventMsg,
     PlanQuery,
@@ -63,6 +73,7 @@ class Broker:
         library: tasks.Library,
         log: logging.Logger,
         wall_timeout_s: float = 600.0,
+        resume_wait_s: float = 15.0,
     ):
         self.session, self.cell, self.store, self.library, self.log = session, cell, store, library, log
         self.bus = Bus(session)
@@ -70,14 +81,15 @@ class Broker:
         self.running: dict[str, Running] = {}
         self.lock = threading.Lock()
         self.requests: queue.Queue = queue.Queue()
-        for pid in store.interrupt_running(wall_ns()):
-            log.warning("plan %s was running when the broker stopped: marked interrupted", pid)
+        self.resume_wait_s = resume_wait_s
         self.decls = [
             session.declare_queryable(keys.broker_submit(cell), lambda q: self.requests.put(("submit", q))),
             session.declare_queryable(keys.broker_status(cell), lambda q: self.requests.put(("status", q))),
             session.declare_queryable(keys.broker_cancel(cell), lambda q: self.requests.put(("cancel", q))),
         ]
         self.events = session.declare_publisher(keys.broker_event(cell))
+        for rec in store.running():  # after the publisher: a resumed plan publishes at once
+            self._take_up(rec)
 
     def close(self) -> None:
         for d in self.decls:
@@ -149,16 +161,7 @@ class Broker:
             return refuse(*(str(i) for i in issues))
         plan_id = uuid.uuid4().hex[:12]
         self.store.add(plan_id, task.name, doc, req.embodiment, inputs, wall_ns())
-        cancelled = threading.Event()
-        thread = threading.Thread(
-            target=self._walk,
-            args=(plan_id, task, inputs, req.embodiment, cancelled),
-            name=f"plan-{plan_id}",
-            daemon=True,
-        )
-        with self.lock:
-            self.running[plan_id] = Running(plan_id, req.embodiment, thread, cancelled)
-        thread.start()
+        self._start(plan_id, req.embodiment, self._walk, (task, inputs, req.embodiment))
         self.log.info("plan %s (%s) accepted on %s", plan_id, task.name, req.embodiment)
         return PlanSubmitReply(accepted=True, plan_id=plan_id)
 
@@ -173,11 +176,106 @@ class Broker:
         )
         self.events.put(codec.encode(msg), encoding=codec.encoding(PlanEventMsg))
 
-    def _walk(
-        self, plan_id: str, task: tasks.Task, inputs: dict, embodiment: str, cancelled: threading.Event
+    def _start(self, plan_id: str, embodiment: str, target, args: tuple) -> None:
+        cancelled = threading.Event()
+        thread = threading.Thread(
+            target=target, args=(plan_id, *args, cancelled), name=f"plan-{plan_id}", daemon=True
+        )
+        with self.lock:
+            self.running[plan_id] = Running(plan_id, embodiment, thread, cancelled)
+        thread.start()
+
+    def _take_up(self, rec) -> None:
+        """A plan the broker died under: resume it in its own thread, or mark it interrupted."""
+        try:
+            task = tasks.task_from_doc(rec.task_doc, f"<plan {rec.task}>")
+        except tasks.TaskError as e:
+            self.store.interrupt(rec.id, f"its task no longer loads: {e}", wall_ns())
+            return
+        self._start(rec.id, rec.embodiment, self._resume, (task, rec.inputs, rec.embodiment, rec.state))
+
+    def _pending_status(self, embodiment: str, execution_id: str) -> ExecutionStatus | str:
+        """The executor's word on an execution, or why there is none (no executor within the wait)."""
+        side = side_of(embodiment)
+        deadline = time.monotonic() + self.resume_wait_s
+        while True:
+            try:
+                return self.bus.query(
+                    keys.executor_execution(self.cell, side),
+                    ExecutionQuery(execution_id=execution_id),
+                    ExecutionStatus,
+                    timeout_s=2.0,
+                )
+            except (TimeoutError, RuntimeError, codec.CodecError) as e:
+                if time.monotonic() >= deadline:
+                    return f"no executor of {embodiment} answered within {self.resume_wait_s} s ({e})"
+                time.sleep(0.5)
+
+    def _why_not_resume(self, embodiment: str, pending: str) -> str:
+        """'' if the plan can go on (nothing under way, or the executor knows the execution), else why not."""
+        if not pending:
+            return ""
+        st = self._pending_status(embodiment, pending)
+        if isinstance(st, str):
+            return st
+        if st.state == "unknown":
+            return (
+                f"executor-{side_of(embodiment)} has no record of execution {pending} (it restarted?): "
+                "the primitive may have half run, so it is not run again"
+            )
+        self.log.info("plan: execution %s is %s", pending, st.state)
+        return ""
+
+    def _resume(
+        self,
+        plan_id: str,
+        task: tasks.Task,
+        inputs: dict,
+        embodiment: str,
+        state: dict,
+        cancelled: threading.Event,
     ) -> None:
-        walk = PlanRun(task, self.library, inputs, on_event=lambda e: self._publish(plan_id, e))
-        executor = BusExecutor(self.session, self.cell, embodiment, self.wall_timeout_s)
+        pending = (state.get("pending") or {}).get("execution_id", "")
+        try:
+            why = self._why_not_resume(embodiment, pending)
+        except Exception as e:  # noqa: BLE001 -- the plan ends with the reason; the broker goes on
+            self.log.exception("plan %s: resuming", plan_id)
+            why = f"{type(e).__name__}: {e}"
+        if why:
+            message = self.store.interrupt(plan_id, why, wall_ns())
+            self._publish(plan_id, PlanEvent("outcome", (), "interrupted", message))
+            with self.lock:
+                self.running.pop(plan_id, None)
+            self.log.warning("plan %s interrupted: %s", plan_id, why)
+            return
+        detail = "after a broker restart" + (f", waiting for execution {pending}" if pending else "")
+        self.log.info("plan %s resumed %s", plan_id, detail)
+        self._publish(plan_id, PlanEvent("resumed", (), "resumed", detail))
+        frames = state.get("frames")
+        self._walk(
+            plan_id, task, inputs, embodiment, cancelled, state=state if frames else None, resume=pending
+        )
+
+    def _walk(
+        self,
+        plan_id: str,
+        task: tasks.Task,
+        inputs: dict,
+        embodiment: str,
+        cancelled: threading.Event,
+        state: dict | None = None,
+        resume: str = "",
+    ) -> None:
+        walk = PlanRun(task, self.library, inputs, on_event=lambda e: self._publish(plan_id, e), state=state)
+
+        def started(execution_id: str) -> None:  # persisted before the run is sent: a restart can ask for it
+            self.store.save_state(
+                plan_id, {**walk.state(), "pending": {"execution_id": execution_id}}, wall_ns()
+            )
+
+        executor = BusExecutor(
+            self.session, self.cell, embodiment, self.wall_timeout_s, on_start=started, resume=resume
+        )
         status = "done"
         try:
             while not walk.done:

@@ -2,9 +2,11 @@
 
 One row per plan (``plans``) and one per plan event (``events``); every change is its own
 transaction, so a broker killed at any moment (``kill -9``) leaves each plan as it was after its last
-completed step, never half-written.  On start the broker calls :meth:`PlanStore.interrupt_running`:
-a plan that was running when the broker died is marked ``interrupted`` with the node it stood at
-(the primitive under way then may have finished unseen, so it is not silently re-run).
+completed step, never half-written.  A plan's ``state`` carries, while a primitive runs, the id of
+its execution (``pending``), written before the primitive is sent: a restarted broker finds each
+plan still ``running`` (:meth:`PlanStore.running`) and either resumes it (the executor still knows
+that execution, or none had been sent) or marks it ``interrupted`` with the reason
+(:meth:`PlanStore.interrupt`).
 
 Statuses: ``running`` -> ``done`` (with its outcome) | ``interrupted`` | ``failed`` (a plan error).
 """
@@ -162,24 +164,18 @@ class PlanStore:
             dict(zip(("seq", "stamp_ns", "kind", "path", "name", "detail"), r, strict=True)) for r in rows
         ]
 
-    def interrupt_running(self, stamp_ns: int) -> list[str]:
-        """Mark the plans still ``running`` (the broker died under them) ``interrupted``; their ids."""
-        out = []
-        for rec in self.plans():
-            if rec.status != "running":
-                continue
-            frames = rec.state.get("frames") or []
-            at = "/".join(f"{f['task']}/{f['node']}" for f in frames) or "its start"
-            self.finish(
-                rec.id,
-                "interrupted",
-                "interrupted",
-                f"the broker stopped while the plan stood at {at}; the primitive under way may have "
-                "finished unseen, so it was not run again",
-                stamp_ns,
-            )
-            out.append(rec.id)
-        return out
+    def running(self) -> list[PlanRecord]:
+        """The plans still ``running``: after a restart, those the broker died under."""
+        return [r for r in self.plans() if r.status == "running"]
+
+    def interrupt(self, plan_id: str, reason: str, stamp_ns: int) -> str:
+        """Mark a plan ``interrupted``: the message says where it stood and why it was not resumed."""
+        rec = self.get(plan_id)
+        frames = (rec.state.get("frames") if rec else None) or []
+        at = "/".join(f"{f['task']}/{f['node']}" for f in frames) or "its start"
+        message = f"the broker stopped while the plan stood at {at}; not resumed: {reason}"
+        self.finish(plan_id, "interrupted", "interrupted", message, stamp_ns)
+        return message
 
 
 def _record(row: tuple) -> PlanRecord:

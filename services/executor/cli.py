@@ -21,7 +21,15 @@ import zenoh
 
 from common import codec, keys
 from common.config import add_common_args, config_from_args
-from common.messages import PrimitiveFeedback, PrimitiveResult, RunReply, RunRequest, Vocabulary
+from common.messages import (
+    ExecutionQuery,
+    ExecutionStatus,
+    PrimitiveFeedback,
+    PrimitiveResult,
+    RunReply,
+    RunRequest,
+    Vocabulary,
+)
 from common.service import Bus
 
 #: Events after which ``mp run`` exits 0.
@@ -30,8 +38,9 @@ GOOD_EVENTS = ("success", "contact")
 
 def side_of(embodiment: str) -> str:
     robot, _, side = embodiment.partition("/")
-    if robot != "torso" or side not in keys.SIDES:
-        raise ValueError(f"--embodiment {embodiment!r}: not one of torso/right, torso/left")
+    valid = ("torso/right", "torso/left", "panda/arm")
+    if embodiment not in valid:
+        raise ValueError(f"--embodiment {embodiment!r}: not one of {', '.join(valid)}")
     return side
 
 
@@ -124,8 +133,45 @@ def run_primitive(session: zenoh.Session, cell: str, side: str, primitive: str, 
     Returns:
         The run reply, and the result (None when refused, aborted, or no result within ``wall_timeout_s``).
     """
-    bus = Bus(session)
     ex_id = execution_id or uuid.uuid4().hex[:12]
+
+    def start(bus: Bus) -> tuple[RunReply, PrimitiveResult | None]:
+        request = RunRequest(primitive=primitive, params_json=json.dumps(params), execution_id=ex_id)
+        return bus.query(keys.executor_run(cell, side), request, RunReply, timeout_s=10.0), None
+
+    return _await_result(session, cell, side, ex_id, start, wall_timeout_s, on_feedback, abort)
+
+
+def attach_execution(session: zenoh.Session, cell: str, side: str, execution_id: str, wall_timeout_s: float,
+                     on_feedback=None, abort: threading.Event | None = None
+                     ) -> tuple[RunReply, PrimitiveResult | None]:
+    """Wait for the result of an execution started earlier (by this process before it restarted, say).
+
+    Returns:
+        As :func:`run_primitive`; the reply is refused, with the reason, when the executor does not know
+        the execution (it restarted, or it was never sent).
+
+    Raises:
+        TimeoutError: no executor answered the ``execution`` query.
+    """
+    def status(bus: Bus) -> tuple[RunReply, PrimitiveResult | None]:
+        st = bus.query(keys.executor_execution(cell, side), ExecutionQuery(execution_id=execution_id),
+                       ExecutionStatus, timeout_s=10.0)
+        if st.state == "unknown":
+            return RunReply(accepted=False, execution_id=execution_id, stamp_ns=st.stamp_ns,
+                            reason=f"executor-{side} has no record of execution {execution_id}"), None
+        return RunReply(accepted=True, execution_id=execution_id, stamp_ns=st.stamp_ns), st.result
+
+    return _await_result(session, cell, side, execution_id, status, wall_timeout_s, on_feedback, abort)
+
+
+def _await_result(session: zenoh.Session, cell: str, side: str, ex_id: str, begin, wall_timeout_s: float,
+                  on_feedback, abort: threading.Event | None) -> tuple[RunReply, PrimitiveResult | None]:
+    """Subscribe to the executor's results and feedback, ``begin(bus)``, then wait for ``ex_id``'s result.
+
+    The subscriptions come first so that a result published right after ``begin`` is not missed.
+    """
+    bus = Bus(session)
     results: queue.Queue[PrimitiveResult] = queue.Queue()
 
     def on_result(msg: PrimitiveResult, _key: str) -> None:
@@ -139,10 +185,9 @@ def run_primitive(session: zenoh.Session, cell: str, side: str, primitive: str, 
     subs = [bus.subscribe(keys.executor_result(cell, side), PrimitiveResult, on_result),
             bus.subscribe(keys.executor_feedback(cell, side), PrimitiveFeedback, on_fb)]
     try:
-        request = RunRequest(primitive=primitive, params_json=json.dumps(params), execution_id=ex_id)
-        answer = bus.query(keys.executor_run(cell, side), request, RunReply, timeout_s=10.0)
-        if not answer.accepted:
-            return answer, None
+        answer, known = begin(bus)
+        if not answer.accepted or known is not None:
+            return answer, known
         deadline = time.monotonic() + wall_timeout_s
         while abort is None or not abort.is_set():
             try:

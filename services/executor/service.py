@@ -26,6 +26,7 @@ import math
 import queue
 import threading
 import uuid
+from collections import OrderedDict
 from collections.abc import Mapping
 from typing import Any
 
@@ -37,6 +38,8 @@ from common.messages import (
     ArmState,
     CancelReply,
     CancelRequest,
+    ExecutionQuery,
+    ExecutionStatus,
     HandCommand,
     HandState,
     JointTrajectoryCommand,
@@ -56,6 +59,8 @@ from services.executor.vocabulary import Vocabulary
 
 #: Wall seconds to wait for the hand state of a tick once its arm state is in (lockstep: both come).
 HAND_WAIT_S = 0.5
+#: results kept for ``execution`` queries (a restarted broker asks for the one it had started)
+KEPT_RESULTS = 256
 #: A hand whose newest state is more ticks behind than this is taken as absent: no waiting for it.
 HAND_LAG_TICKS = 50
 
@@ -117,6 +122,7 @@ class ExecutorService:
         self._lock = threading.Lock()
         self._current: Execution | None = None
         self._pending: Execution | None = None
+        self._finished: OrderedDict[str, PrimitiveResult] = OrderedDict()
         self._arm_states: queue.Queue[ArmState] = queue.Queue()
         self._hand_cv = threading.Condition()
         self._hand: HandState | None = None
@@ -139,6 +145,7 @@ class ExecutorService:
             session.declare_queryable(keys.executor_run(c, s), self._on_run),
             session.declare_queryable(keys.executor_cancel(c, s), self._on_cancel),
             session.declare_queryable(keys.executor_vocabulary(c, s), self._on_vocabulary),
+            session.declare_queryable(keys.executor_execution(c, s), self._on_execution),
         ]
         self._token = session.liveliness().declare_token(keys.vocabulary_token(c, s))
 
@@ -225,6 +232,29 @@ class ExecutorService:
         self.log.info("cancel %s (%s)", ex.id, ex.primitive.name)
         return CancelReply(ok=True, execution_id=ex.id, message=f"preempting {ex.primitive.name}",
                            stamp_ns=self._last_stamp_ns)
+
+    def execution_status(self, execution_id: str) -> ExecutionStatus:
+        """Pending, running, done (with the result), or unknown."""
+        def status(state: str, primitive: str = "", result: PrimitiveResult | None = None) -> ExecutionStatus:
+            return ExecutionStatus(execution_id=execution_id, state=state, primitive=primitive, result=result,
+                                   stamp_ns=self._last_stamp_ns)
+
+        with self._lock:  # a result first: it is kept before the execution stops being current
+            result = self._finished.get(execution_id)
+            if result is not None:
+                return status("done", result.primitive, result)
+            for state, ex in (("running", self._current), ("pending", self._pending)):
+                if ex is not None and ex.id == execution_id:
+                    return status(state, ex.primitive.name)
+        return status("unknown")
+
+    def _on_execution(self, query: zenoh.Query) -> None:
+        try:
+            request = self._decode_query(query, ExecutionQuery)
+        except (codec.CodecError, TypeError) as e:
+            reply(query, ExecutionStatus(execution_id="", state="unknown", primitive=f"malformed query: {e}"))
+            return
+        reply(query, self.execution_status(request.execution_id))
 
     def vocabulary_message(self) -> VocabularyMsg:
         emb = self.voc.embodiment
@@ -381,6 +411,10 @@ class ExecutorService:
             measurements=_finite_floats(outcome.measurements),
             outputs_json=json.dumps(_jsonable(outcome.outputs)),
             duration_s=duration, ticks=ex.ticks)
+        with self._lock:  # kept before it is published: whoever hears of it can ask for it
+            self._finished[ex.id] = msg
+            while len(self._finished) > KEPT_RESULTS:
+                self._finished.popitem(last=False)
         self.bus.put(keys.executor_result(self.cell, self.side), msg)
         self.log.info("%s %s ended: %s (%s) after %.3f s", ex.primitive.name, ex.id, outcome.event,
                       outcome.message, duration)
