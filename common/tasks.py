@@ -28,6 +28,13 @@ Parameter values are literals, plan inputs (``$inputs.NAME``) or results of earl
 each event the node can emit to a node id or an outcome; ``default`` catches the events not listed.
 A primitive's ``preempted`` needs no edge: a cancel ends the whole plan ``preempted``.
 
+*Roles* let one plan use several embodiments (Fig. 3.18: one arm holds the bottle, the other turns
+its cap).  A task declares ``roles: {holder: {doc: ...}, turner: {...}}`` and each node names the role
+that runs it (``role: holder``); a node without one runs on the role ``main``, and a task that declares
+no roles runs wholly on ``main``.  A sub-task's ``main`` is bound to its node's role; its other roles
+keep their names.  A plan binds each role to an embodiment (``mp submit --embodiment holder=torso/left
+--embodiment turner=torso/right``; a single ``--embodiment torso/right`` binds ``main``).
+
 :func:`validate` checks a task before anything runs and returns every problem it finds as an
 :class:`Issue` naming the file, the node and the field.
 """
@@ -49,6 +56,8 @@ PLANS_DIR = Path(__file__).resolve().parent.parent / "plans"
 SCHEMA_PATH = PLANS_DIR / "task.schema.json"
 ID_RE = r"^[a-z][a-z0-9_]*$"
 DEFAULT_EVENT = "default"
+#: The role of a node that names none (and of every node of a task that declares no roles).
+DEFAULT_ROLE = "main"
 #: Events no edge needs to name: a cancel ends the plan ``preempted``, whatever node is running.
 IMPLICIT_EVENTS = ("preempted",)
 #: Input types, and what a value of each must be.
@@ -85,6 +94,16 @@ TASK_SCHEMA: dict[str, Any] = {
                 },
             },
         },
+        "roles": {
+            "type": "object",
+            "description": "the embodiments a plan of this task binds, by role (a node's role: runs it)",
+            "propertyNames": {"pattern": ID_RE},
+            "additionalProperties": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {"doc": {"type": "string"}},
+            },
+        },
         "outcomes": {
             "type": "array",
             "minItems": 1,
@@ -113,6 +132,11 @@ TASK_SCHEMA: dict[str, Any] = {
                         "description": "abstract primitive name (grasp, transport, ...)",
                     },
                     "task": {"type": "string", "pattern": ID_RE, "description": "a task of the plan library"},
+                    "role": {
+                        "type": "string",
+                        "pattern": ID_RE,
+                        "description": "the role (embodiment) that runs the node; default 'main'",
+                    },
                     "params": {
                         "type": "object",
                         "description": "literals, $inputs.NAME or "
@@ -157,6 +181,7 @@ class Node:
     task: str | None
     params: Mapping[str, Any]
     on: Mapping[str, str]
+    role: str | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,9 +195,14 @@ class Task:
     outcomes: tuple[str, ...]
     start: str
     nodes: tuple[Node, ...]
+    roles: Mapping[str, Mapping[str, Any]] = dataclasses.field(default_factory=dict)
 
     def node(self, node_id: str) -> Node:
         return next(n for n in self.nodes if n.id == node_id)
+
+    def role_names(self) -> set[str]:
+        """The roles its nodes may name: the declared ones and ``main``."""
+        return {DEFAULT_ROLE, *self.roles}
 
 
 # ------------------------------------------------------------------ loading
@@ -196,6 +226,7 @@ def task_from_doc(doc: Any, file: str = "<plan>") -> Task:
             task=n.get("task"),
             params=dict(n.get("params") or {}),
             on=dict(n["on"]),
+            role=n.get("role"),
         )
         for n in doc["nodes"]
     )
@@ -207,6 +238,7 @@ def task_from_doc(doc: Any, file: str = "<plan>") -> Task:
         outcomes=tuple(doc["outcomes"]),
         start=doc.get("start", nodes[0].id),
         nodes=nodes,
+        roles=dict(doc.get("roles") or {}),
     )
 
 
@@ -457,6 +489,8 @@ def validate(
 
 def _check_node(task: Task, node: Node, entries, library: Library, doms, issue) -> None:
     ids = {n.id for n in task.nodes}
+    if node.role is not None and node.role not in task.role_names():
+        issue(node.id, "role", f"unknown role {node.role!r}; the task's roles: {sorted(task.role_names())}")
     events = node_events(node, entries, library)
     if node.primitive is not None and events is None:
         issue(node.id, "primitive", f"unknown primitive {node.primitive!r}; known: {sorted(entries)}")
@@ -576,6 +610,77 @@ def _check_inputs(task: Task, inputs: Mapping[str, Any], issue) -> None:
         why = check_input_value(spec["type"], inputs[name])
         if why:
             issue("", f"inputs.{name}", why)
+
+
+def sub_roles(sub: Task, node: Node, roles: Mapping[str, str]) -> dict[str, str]:
+    """The role binding of sub-task ``sub`` included by ``node`` under the parent's binding ``roles``
+    (task role -> plan role): its ``main`` is the node's role, its other roles keep their names."""
+    def plan_role(r: str) -> str:
+        return roles.get(r, r)
+
+    return {**{r: plan_role(r) for r in sub.roles}, DEFAULT_ROLE: plan_role(node.role or DEFAULT_ROLE)}
+
+
+def role_primitives(task: Task, library: Library, roles: Mapping[str, str] | None = None,
+                    seen: tuple[str, ...] = ()) -> dict[str, set[str]]:
+    """Plan role -> the abstract primitives run on it, through the sub-tasks too."""
+    roles = dict(roles or {})
+    out: dict[str, set[str]] = {}
+    for n in task.nodes:
+        if n.primitive:
+            out.setdefault(roles.get(n.role or DEFAULT_ROLE, n.role or DEFAULT_ROLE), set()).add(n.primitive)
+        sub = library.get(n.task or "")
+        if sub is not None and sub.name not in seen:
+            inner = role_primitives(sub, library, sub_roles(sub, n, roles), (*seen, task.name))
+            for r, prims in inner.items():
+                out.setdefault(r, set()).update(prims)
+    return out
+
+
+def parse_bindings(text: str) -> dict[str, str]:
+    """``torso/right`` -> {main: torso/right}; ``holder=torso/left,turner=torso/right`` -> by role.
+
+    Raises:
+        ValueError: an empty entry, a role that is not an id, or a role bound twice.
+    """
+    out: dict[str, str] = {}
+    for part in (p.strip() for p in text.split(",")):
+        role, sep, emb = part.rpartition("=") if "=" in part else ("", "", part)
+        role = role.strip() or DEFAULT_ROLE
+        if not emb.strip():
+            raise ValueError(f"embodiment binding {part!r}: no embodiment (ROLE=ROBOT/SIDE or ROBOT/SIDE)")
+        if not re.match(ID_RE, role):
+            raise ValueError(f"embodiment binding {part!r}: role {role!r} is not a lower-case id")
+        if role in out:
+            raise ValueError(f"embodiment binding: role {role!r} is bound twice ({out[role]}, {emb.strip()})")
+        out[role] = emb.strip()
+    return out
+
+
+def check_bindings(task: Task, library: Library, bindings: Mapping[str, str],
+                   vocabularies: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[Issue]:
+    """Every role the plan runs on is bound, no binding is left over, and each bound embodiment's
+    vocabulary (``vocabularies``: embodiment -> document) has every primitive run on its role."""
+    issues = []
+    needs = role_primitives(task, library)
+    for role in sorted(set(needs) - set(bindings)):
+        issues.append(Issue(task.file, "", f"roles.{role}", f"role {role!r} is not bound to an embodiment "
+                                                         f"(runs {sorted(needs[role])})"))
+    for role in sorted(set(bindings) - set(needs)):
+        issues.append(Issue(task.file, "", f"roles.{role}",
+                            f"role {role!r} is bound to {bindings[role]} but no node runs on it; "
+                            f"roles: {sorted(needs)}"))
+    for role, prims in sorted(needs.items()):
+        emb = bindings.get(role)
+        if emb is None or emb not in vocabularies:
+            continue
+        have = {e["name"] for e in vocabularies[emb]}
+        missing = sorted(prims - have)
+        if missing:
+            issues.append(Issue(task.file, "", f"roles.{role}",
+                                f"{emb} cannot run {missing} (role {role!r}): "
+                                f"its vocabulary has {sorted(have)}"))
+    return issues
 
 
 def needed_primitives(task: Task, library: Library, seen: tuple[str, ...] = ()) -> set[str]:

@@ -26,9 +26,11 @@ class ScriptedExecutor:
     def __init__(self, **script: list[NodeResult]):
         self.script = {k: deque(v) for k, v in script.items()}
         self.calls: list[tuple[str, dict]] = []
+        self.roles: list[str] = []
 
-    def run(self, primitive, params):
+    def run(self, primitive, params, role=tasks.DEFAULT_ROLE):
         self.calls.append((primitive, dict(params)))
+        self.roles.append(role)
         queue = self.script.get(primitive)
         return queue.popleft() if queue else NodeResult("success")
 
@@ -178,3 +180,74 @@ def test_preempted_ends_the_plan_and_a_runaway_loop_is_stopped(monkeypatch):
     run = PlanRun(retry_task(), tasks.Library(), {"where": A})
     assert run.run(forever) == "failure" and "runaway loop" in run.message
     assert len(forever.calls) == 7
+
+
+def test_each_node_runs_on_its_role_and_a_sub_task_runs_on_its_nodes_role():
+    """A hand-over shaped like Fig. 3.18: holder grasps, turner unscrews and carries the cap."""
+    doc = {
+        "task": "two_arms",
+        "roles": {"holder": {"doc": "holds the bottle"}, "turner": {"doc": "turns the cap"}},
+        "inputs": {"p": {"type": "pose", "default": A}},
+        "outcomes": ["success", "failure"],
+        "nodes": [
+            {
+                "id": "hold",
+                "primitive": "grasp",
+                "role": "holder",
+                "on": {"success": "turn", "default": "failure"},
+            },
+            {
+                "id": "turn",
+                "primitive": "unscrew",
+                "role": "turner",
+                "on": {"success": "cap", "default": "failure"},
+            },
+            {
+                "id": "cap",
+                "task": "pick_and_place",
+                "role": "turner",
+                "params": {"object_approach": "$inputs.p", "place_approach": "$inputs.p"},
+                "on": {"success": "success", "default": "failure"},
+            },
+        ],
+    }
+    task = tasks.task_from_doc(doc, "two_arms.yaml")
+    library = tasks.Library()
+    assert tasks.role_primitives(task, library) == {
+        "holder": {"grasp"},
+        "turner": {"unscrew", "transport", "grasp", "place", "release"},
+    }
+    ex = ScriptedExecutor()
+    assert PlanRun(task, library, {}).run(ex) == "success"
+    assert list(zip([c[0] for c in ex.calls], ex.roles, strict=True)) == [
+        ("grasp", "holder"),
+        ("unscrew", "turner"),
+        ("transport", "turner"),
+        ("grasp", "turner"),
+        ("transport", "turner"),
+        ("place", "turner"),
+        ("release", "turner"),
+    ]
+    # the bindings: every role bound, none left over, each embodiment able to run its role's primitives
+    vocab = {
+        "torso/left": [{"name": n} for n in ("grasp", "transport")],
+        "panda/arm": [{"name": n} for n in ("grasp", "transport", "place", "release")],
+    }
+    issues = [
+        str(i)
+        for i in tasks.check_bindings(
+            task, library, {"holder": "torso/left", "turner": "panda/arm", "spare": "torso/right"}, vocab
+        )
+    ]
+    assert issues == [
+        "two_arms.yaml:roles.spare: role 'spare' is bound to torso/right but no node runs on it; "
+        "roles: ['holder', 'turner']",
+        "two_arms.yaml:roles.turner: panda/arm cannot run ['unscrew'] (role 'turner'): its vocabulary has "
+        "['grasp', 'place', 'release', 'transport']",
+    ]
+    missing = tasks.check_bindings(task, library, {"holder": "torso/left"}, vocab)
+    assert [i.field for i in missing] == ["roles.turner"] and "is not bound" in missing[0].message
+    bad = tasks.task_from_doc({**doc, "nodes": [{**doc["nodes"][0], "role": "helper"}]}, "x.yaml")
+    assert any(
+        i.field == "role" and "unknown role 'helper'" in i.message for i in tasks.validate(bad, library, [])
+    )

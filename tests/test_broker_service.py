@@ -43,28 +43,28 @@ INPUTS = ["--input", f"object_approach={json.dumps(A)}", "--input", f"place_appr
 class FakeExecutor:
     """The right executor's queryables, answering from a script: {primitive: deque of (event, delay_s)}."""
 
-    def __init__(self, session):
-        self.session = session
+    def __init__(self, session, side: str = "right"):
+        self.session, self.side = session, side
         self.calls: list[tuple[str, dict]] = []
         self.script: dict[str, deque] = {}
         self.cancelled = threading.Event()
         self.executions: dict[str, PrimitiveResult | None] = {}  # id -> its result, None while it runs
-        voc = vocabulary.build(vocabulary.embodiment_for("torso/right"))
+        voc = vocabulary.build(vocabulary.embodiment_for(f"torso/{side}"))
         self.voc = Vocabulary(
-            embodiment="torso/right",
-            hand_kind="barrett",
+            embodiment=f"torso/{side}",
+            hand_kind=voc.embodiment.hand_kind,
             modules=voc.modules,
             skipped=voc.skipped,
             document_json=json.dumps(voc.document()),
         )
         self.decls = [
-            session.declare_queryable(keys.executor_vocabulary(CELL, "right"), lambda q: reply(q, self.voc)),
-            session.declare_queryable(keys.executor_run(CELL, "right"), self._run),
-            session.declare_queryable(keys.executor_cancel(CELL, "right"), self._cancel),
-            session.declare_queryable(keys.executor_execution(CELL, "right"), self._execution),
+            session.declare_queryable(keys.executor_vocabulary(CELL, side), lambda q: reply(q, self.voc)),
+            session.declare_queryable(keys.executor_run(CELL, side), self._run),
+            session.declare_queryable(keys.executor_cancel(CELL, side), self._cancel),
+            session.declare_queryable(keys.executor_execution(CELL, side), self._execution),
         ]
-        self.pub = session.declare_publisher(keys.executor_result(CELL, "right"))
-        self.token = session.liveliness().declare_token(keys.alive(CELL, "executor-right"))
+        self.pub = session.declare_publisher(keys.executor_result(CELL, side))
+        self.token = session.liveliness().declare_token(keys.alive(CELL, f"executor-{side}"))
 
     def _run(self, query) -> None:
         req = codec.decode(query.payload, RunRequest)
@@ -86,7 +86,7 @@ class FakeExecutor:
             tick=0,
             execution_id=req.execution_id,
             primitive=req.primitive,
-            embodiment="torso/right",
+            embodiment=f"torso/{self.side}",
             event=event,
             message=f"scripted {event}",
             measurements={},
@@ -299,3 +299,45 @@ def test_an_executor_lost_mid_primitive_ends_the_plan_naming_it(cell):
         and "executor-right was lost (its liveliness token went away) while it ran grasp" in lost[0]["detail"]
     )
     assert time.monotonic() - t0 < 20  # detected from the token, not after the 600 s wall timeout
+
+
+TWO_ARMS = """
+task: hand_over
+roles: {holder: {doc: holds the bottle}, turner: {doc: turns its cap}}
+inputs: {p: {type: pose}}
+outcomes: [success, failure]
+nodes:
+  - {id: hold, primitive: grasp, role: holder, on: {success: turn, default: failure}}
+  - {id: turn, primitive: unscrew, role: turner, on: {success: away, default: failure}}
+  - id: away
+    primitive: transport
+    role: holder
+    params: {target: $inputs.p}
+    on: {success: success, default: failure}
+"""
+
+
+def test_a_plan_with_two_roles_runs_each_node_on_its_embodiment(cell):
+    endpoint, session, right, broker, tmp_path = cell
+    left = FakeExecutor(session, "left")
+    try:
+        path = tmp_path / "hand_over.yaml"
+        path.write_text(TWO_ARMS)
+        inputs = ["--input", f"p={json.dumps(A)}"]
+        unbound = mp(endpoint, "submit", str(path), "--embodiment", "holder=torso/left", *inputs)
+        assert unbound.returncode != 0 and "roles.turner: role 'turner' is not bound" in unbound.stdout
+        left.script["grasp"] = deque([("success", 2.0)])
+        started = mp(endpoint, "submit", str(path), "--embodiment", "holder=torso/left",
+                     "--embodiment", "turner=torso/right", *inputs)
+        assert started.returncode == 0, started.stdout + started.stderr
+        plan_id = started.stdout.split()[1]
+        busy = mp(endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/left", *INPUTS)
+        assert busy.returncode != 0 and f"torso/left is busy: plan {plan_id}" in busy.stdout
+        plans = _plans_after(endpoint, plan_id)
+        assert (plans[plan_id]["status"], plans[plan_id]["outcome"]) == ("done", "success"), plans[plan_id]
+        assert plans[plan_id]["embodiment"] == "holder=torso/left,turner=torso/right"
+        assert [p for p, _ in left.calls] == ["grasp", "transport"]
+        assert [p for p, _ in right.calls] == ["unscrew"]
+        assert left.calls[1][1]["target"] == A
+    finally:
+        left.close()

@@ -105,7 +105,8 @@ def test_a_writer_killed_mid_stream_leaves_whole_records_and_running_plans_are_i
     for pid in running:
         store.interrupt(pid, "test", stamp_ns=10**12)
     rec = store.get(running[-1])
-    assert rec.status == "interrupted" and rec.message.startswith("the broker stopped while the plan stood at t/n")
+    assert rec.status == "interrupted"
+    assert rec.message.startswith("the broker stopped while the plan stood at t/n")
     assert rec.message.endswith("not resumed: test")
     assert json.dumps(rec.state)  # the last saved state is kept, to show where it stood
     assert all(r.status in ("done", "interrupted") for r in store.plans())

@@ -21,6 +21,7 @@ import zenoh
 
 from common import codec, keys
 from common.messages import PrimitiveFeedback
+from common.tasks import DEFAULT_ROLE
 from services.broker.runner import NodeResult
 from services.executor.cli import attach_execution, run_primitive, side_of
 
@@ -61,7 +62,7 @@ class BusExecutor:
         self.resume = resume
         self.token = keys.alive(cell, f"executor-{self.side}")
 
-    def run(self, primitive: str, params: Mapping[str, Any]) -> NodeResult:
+    def run(self, primitive: str, params: Mapping[str, Any], role: str = DEFAULT_ROLE) -> NodeResult:
         lost = threading.Event()
 
         def on_token(sample: zenoh.Sample) -> None:
@@ -119,3 +120,22 @@ class BusExecutor:
             "failure",
             f"{primitive} on {self.embodiment}: no result within {self.wall_timeout_s} s (execution {ex_id})",
         )
+
+
+class RoleExecutor:
+    """A plan's executor over several embodiments: each node goes to the one bound to its role.
+
+    Args:
+        executors: plan role -> the :class:`BusExecutor` of the embodiment bound to it.
+    """
+
+    def __init__(self, executors: Mapping[str, BusExecutor]):
+        self.executors = dict(executors)
+
+    def run(self, primitive: str, params: Mapping[str, Any], role: str = DEFAULT_ROLE) -> NodeResult:
+        executor = self.executors.get(role)
+        if executor is None:
+            return NodeResult(
+                "failure", f"role {role!r} is bound to no embodiment; bound: {sorted(self.executors)}"
+            )
+        return executor.run(primitive, params, role)

@@ -47,7 +47,9 @@ def _submit(args: argparse.Namespace) -> int:
             answer = bus.query(
                 keys.broker_submit(args.cell),
                 PlanSubmit(
-                    task_json=json.dumps(doc), embodiment=args.embodiment, inputs_json=json.dumps(inputs)
+                    task_json=json.dumps(doc),
+                    embodiment=",".join(args.embodiment),
+                    inputs_json=json.dumps(inputs),
                 ),
                 PlanSubmitReply,
                 timeout_s=30.0,
@@ -125,7 +127,13 @@ def _cancel(args: argparse.Namespace) -> int:
 def add_parser(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("submit", help="submit a plan to the broker")
     s.add_argument("file")
-    s.add_argument("--embodiment", required=True, help="torso/right | torso/left")
+    s.add_argument(
+        "--embodiment",
+        required=True,
+        action="append",
+        help="ROBOT/SIDE (torso/right, ...) for a one-role task, or ROLE=ROBOT/SIDE, "
+        "once per role of the task",
+    )
     s.add_argument("--input", action="append", default=[], metavar="NAME=VALUE", help="a plan input")
     s.add_argument("--wait", action="store_true", help="follow the plan to its outcome")
     s.add_argument("--wall-timeout", type=float, default=3600.0, help="wall seconds to wait with --wait")

@@ -84,7 +84,7 @@ def _run(args: argparse.Namespace) -> int:
     import zenoh
 
     from common.config import config_from_args
-    from services.broker.bus_executor import BusExecutor
+    from services.broker.bus_executor import BusExecutor, RoleExecutor
     from services.broker.runner import PlanError, PlanRun
     from services.executor.cli import fetch_vocabulary, side_of
 
@@ -93,18 +93,22 @@ def _run(args: argparse.Namespace) -> int:
         return 2
     try:
         inputs = parse_params(args.input)
-        side = side_of(args.embodiment)
+        bindings = tasks.parse_bindings(",".join(args.embodiment))
+        sides = {emb: side_of(emb) for emb in bindings.values()}
     except ValueError as e:
         print(f"mp plan run: {e}", file=sys.stderr)
         return 2
     library = tasks.Library(args.library)
     with zenoh.open(config_from_args(args)) as session:
-        try:
-            voc = fetch_vocabulary(Bus(session), args.cell, side)
-        except (TimeoutError, RuntimeError) as e:
-            print(f"mp plan run: no vocabulary from the executor of {args.embodiment}: {e}", file=sys.stderr)
-            return 1
-        issues = tasks.validate(task, library, [json.loads(voc.document_json)], inputs)
+        vocabularies = {}
+        for emb, side in sides.items():
+            try:
+                vocabularies[emb] = json.loads(fetch_vocabulary(Bus(session), args.cell, side).document_json)
+            except (TimeoutError, RuntimeError) as e:
+                print(f"mp plan run: no vocabulary from the executor of {emb}: {e}", file=sys.stderr)
+                return 1
+        issues = tasks.validate(task, library, list(vocabularies.values()), inputs)
+        issues += tasks.check_bindings(task, library, bindings, vocabularies)
         if issues:
             for i in issues:
                 print(i)
@@ -118,7 +122,9 @@ def _run(args: argparse.Namespace) -> int:
 
         walk = PlanRun(task, library, inputs, on_event=show)
         try:
-            outcome = walk.run(BusExecutor(session, args.cell, args.embodiment, args.wall_timeout))
+            executor = RoleExecutor({role: BusExecutor(session, args.cell, emb, args.wall_timeout)
+                                     for role, emb in bindings.items()})
+            outcome = walk.run(executor)
         except PlanError as e:
             print(f"mp plan run: {e}", file=sys.stderr)
             return 1
@@ -149,7 +155,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.set_defaults(func=_render)
     x = ps.add_parser("run", help="validate against an executor's vocabulary, then run the plan on it")
     x.add_argument("file")
-    x.add_argument("--embodiment", required=True, help="torso/right | torso/left")
+    x.add_argument("--embodiment", required=True, action="append",
+                   help="ROBOT/SIDE for a one-role task, or ROLE=ROBOT/SIDE once per role")
     x.add_argument("--input", action="append", default=[], metavar="NAME=VALUE", help="a plan input")
     x.add_argument("--library", default=str(tasks.PLANS_DIR), help="directory of the plan library")
     x.add_argument("--wall-timeout", type=float, default=600.0, help="wall seconds per primitive")

@@ -9,6 +9,9 @@ the state between steps (:meth:`PlanRun.state` is JSON) and resume a plan from i
 References resolve at the moment a node starts: ``$inputs.NAME`` from the frame's inputs (or the
 declared default), ``$nodes.ID.outputs.KEY`` / ``.measurements.KEY`` from the latest run of node
 ``ID`` in the same frame (in a cycle, the latest pass).
+
+Roles: each frame binds its task's roles to the plan's (``common.tasks.sub_roles``); a primitive node
+runs on the plan role its own role maps to, passed to :meth:`Executor.run`.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import dataclasses
 from collections.abc import Callable, Mapping
 from typing import Any, Protocol
 
-from common.tasks import DEFAULT_EVENT, Library, Task, parse_ref
+from common.tasks import DEFAULT_EVENT, DEFAULT_ROLE, Library, Task, parse_ref, sub_roles
 
 #: Node visits after which a plan is stopped as a runaway loop.
 MAX_STEPS = 10_000
@@ -35,8 +38,8 @@ class NodeResult:
 
 
 class Executor(Protocol):
-    def run(self, primitive: str, params: Mapping[str, Any]) -> NodeResult:
-        """Run one primitive to its end (blocking) and say how it ended."""
+    def run(self, primitive: str, params: Mapping[str, Any], role: str = DEFAULT_ROLE) -> NodeResult:
+        """Run one primitive to its end (blocking) on the embodiment bound to the plan role ``role``."""
 
 
 class PlanError(RuntimeError):
@@ -81,15 +84,15 @@ class PlanRun:
             self.outcome: str | None = state.get("outcome")
             self.message: str = state.get("message", "")
         else:
-            self.frames = [self._frame(task, dict(inputs))]
+            self.frames = [self._frame(task, dict(inputs), {})]
             self.steps, self.outcome, self.message = 0, None, ""
             self._emit("entered", task.start)
 
     # -------------------------------------------------------------- state
 
     @staticmethod
-    def _frame(task: Task, inputs: dict[str, Any]) -> dict[str, Any]:
-        return {"task": task.name, "node": task.start, "inputs": inputs, "results": {}}
+    def _frame(task: Task, inputs: dict[str, Any], roles: dict[str, str]) -> dict[str, Any]:
+        return {"task": task.name, "node": task.start, "inputs": inputs, "results": {}, "roles": roles}
 
     def state(self) -> dict[str, Any]:
         """The walk as JSON-ready data (to persist, and to resume with ``PlanRun(..., state=)``)."""
@@ -177,10 +180,11 @@ class PlanRun:
             sub = self.library.get(node.task)
             if sub is None:
                 raise PlanError(f"{task.name}: node {node.id!r}: task {node.task!r} is not in the library")
-            self.frames.append(self._frame(sub, params))
+            self.frames.append(self._frame(sub, params, sub_roles(sub, node, frame.get("roles") or {})))
             self._emit("entered", sub.start)
             return self.step(executor)
-        result = executor.run(node.primitive or "", params)
+        role = node.role or DEFAULT_ROLE
+        result = executor.run(node.primitive or "", params, (frame.get("roles") or {}).get(role, role))
         frame["results"][node.id] = {
             "event": result.event,
             "outputs": dict(result.outputs),

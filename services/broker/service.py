@@ -6,7 +6,9 @@ are answered from the broker's own worker thread, not Zenoh's callback threads: 
 executor for its vocabulary (a nested query) before it answers.  Each accepted plan is walked in a
 thread of its own (``services.broker.runner.PlanRun`` through ``BusExecutor``); after every node the
 walk's state is written to the store (``services.broker.store``), so a restarted broker loses no plan.
-One plan at a time per embodiment: a second is refused while the first runs.
+One plan at a time per embodiment: a second is refused while the first runs.  A plan binds each of
+its task's roles to an embodiment (``torso/right``, or ``holder=torso/left,turner=torso/right``:
+``common.tasks.parse_bindings``); each node runs on the executor of its role's embodiment.
 
 Restart: every plan the store still has ``running`` is taken up again.  Its state says where the walk
 stood and, if a primitive was under way, that execution's id (saved before the ``run`` was sent).  The
@@ -20,6 +22,7 @@ is not run again), or no executor of its embodiment answers within ``resume_wait
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import logging
 import queue
@@ -44,7 +47,7 @@ from common.messages import (
     PlanSubmitReply,
 )
 from common.service import Bus, reply, reply_error
-from services.broker.bus_executor import BusExecutor
+from services.broker.bus_executor import BusExecutor, RoleExecutor
 from services.broker.runner import PlanError, PlanEvent, PlanRun
 from services.broker.store import PlanStore
 from services.executor.cli import fetch_vocabulary, side_of
@@ -57,7 +60,7 @@ def wall_ns() -> int:
 @dataclasses.dataclass
 class Running:
     plan_id: str
-    embodiment: str
+    embodiments: tuple[str, ...]
     thread: threading.Thread
     cancelled: threading.Event
 
@@ -138,7 +141,9 @@ class Broker:
             return PlanSubmitReply(accepted=False, plan_id="", errors=tuple(errors))
 
         try:
-            side = side_of(req.embodiment)
+            bindings = tasks.parse_bindings(req.embodiment)
+            for emb in bindings.values():
+                side_of(emb)
             doc = json.loads(req.task_json)
             inputs = json.loads(req.inputs_json or "{}")
             task = tasks.task_from_doc(
@@ -148,20 +153,25 @@ class Broker:
             return refuse(str(e))
         if not isinstance(inputs, dict):
             return refuse(f"inputs_json: expected a JSON object, got {type(inputs).__name__}")
+        wanted = set(bindings.values())
         with self.lock:
-            busy = [r.plan_id for r in self.running.values() if r.embodiment == req.embodiment]
+            busy = [(e, r.plan_id) for r in self.running.values() for e in r.embodiments if e in wanted]
         if busy:
-            return refuse(f"{req.embodiment} is busy: plan {busy[0]} runs on it")
-        try:
-            voc = fetch_vocabulary(self.bus, self.cell, side)
-        except (TimeoutError, RuntimeError, codec.CodecError) as e:
-            return refuse(f"no executor for {req.embodiment}: {e}")
-        issues = tasks.validate(task, self.library, [json.loads(voc.document_json)], inputs)
+            return refuse(*(f"{e} is busy: plan {pid} runs on it" for e, pid in busy))
+        vocabularies = {}
+        for emb in sorted(wanted):
+            try:
+                voc = fetch_vocabulary(self.bus, self.cell, side_of(emb))
+            except (TimeoutError, RuntimeError, codec.CodecError) as e:
+                return refuse(f"no executor for {emb}: {e}")
+            vocabularies[emb] = json.loads(voc.document_json)
+        issues = tasks.validate(task, self.library, list(vocabularies.values()), inputs)
+        issues += tasks.check_bindings(task, self.library, bindings, vocabularies)
         if issues:
             return refuse(*(str(i) for i in issues))
         plan_id = uuid.uuid4().hex[:12]
         self.store.add(plan_id, task.name, doc, req.embodiment, inputs, wall_ns())
-        self._start(plan_id, req.embodiment, self._walk, (task, inputs, req.embodiment))
+        self._start(plan_id, bindings, self._walk, (task, inputs, bindings))
         self.log.info("plan %s (%s) accepted on %s", plan_id, task.name, req.embodiment)
         return PlanSubmitReply(accepted=True, plan_id=plan_id)
 
@@ -176,13 +186,13 @@ class Broker:
         )
         self.events.put(codec.encode(msg), encoding=codec.encoding(PlanEventMsg))
 
-    def _start(self, plan_id: str, embodiment: str, target, args: tuple) -> None:
+    def _start(self, plan_id: str, bindings: dict[str, str], target, args: tuple) -> None:
         cancelled = threading.Event()
         thread = threading.Thread(
             target=target, args=(plan_id, *args, cancelled), name=f"plan-{plan_id}", daemon=True
         )
         with self.lock:
-            self.running[plan_id] = Running(plan_id, embodiment, thread, cancelled)
+            self.running[plan_id] = Running(plan_id, tuple(sorted(set(bindings.values()))), thread, cancelled)
         thread.start()
 
     def _take_up(self, rec) -> None:
@@ -192,7 +202,12 @@ class Broker:
         except tasks.TaskError as e:
             self.store.interrupt(rec.id, f"its task no longer loads: {e}", wall_ns())
             return
-        self._start(rec.id, rec.embodiment, self._resume, (task, rec.inputs, rec.embodiment, rec.state))
+        try:
+            bindings = tasks.parse_bindings(rec.embodiment)
+        except ValueError as e:
+            self.store.interrupt(rec.id, f"its embodiment binding no longer parses: {e}", wall_ns())
+            return
+        self._start(rec.id, bindings, self._resume, (task, rec.inputs, bindings, rec.state))
 
     def _pending_status(self, embodiment: str, execution_id: str) -> ExecutionStatus | str:
         """The executor's word on an execution, or why there is none (no executor within the wait)."""
@@ -231,13 +246,16 @@ class Broker:
         plan_id: str,
         task: tasks.Task,
         inputs: dict,
-        embodiment: str,
+        bindings: dict[str, str],
         state: dict,
         cancelled: threading.Event,
     ) -> None:
         pending = (state.get("pending") or {}).get("execution_id", "")
+        role = (state.get("pending") or {}).get("role", tasks.DEFAULT_ROLE)
         try:
-            why = self._why_not_resume(embodiment, pending)
+            if pending and role not in bindings:
+                raise ValueError(f"the execution under way ran on role {role!r}, which is not bound")
+            why = self._why_not_resume(bindings.get(role, ""), pending)
         except Exception as e:  # noqa: BLE001 -- the plan ends with the reason; the broker goes on
             self.log.exception("plan %s: resuming", plan_id)
             why = f"{type(e).__name__}: {e}"
@@ -253,7 +271,13 @@ class Broker:
         self._publish(plan_id, PlanEvent("resumed", (), "resumed", detail))
         frames = state.get("frames")
         self._walk(
-            plan_id, task, inputs, embodiment, cancelled, state=state if frames else None, resume=pending
+            plan_id,
+            task,
+            inputs,
+            bindings,
+            cancelled,
+            state=state if frames else None,
+            resume=(role, pending),
         )
 
     def _walk(
@@ -261,20 +285,31 @@ class Broker:
         plan_id: str,
         task: tasks.Task,
         inputs: dict,
-        embodiment: str,
+        bindings: dict[str, str],
         cancelled: threading.Event,
         state: dict | None = None,
-        resume: str = "",
+        resume: tuple[str, str] = ("", ""),
     ) -> None:
         walk = PlanRun(task, self.library, inputs, on_event=lambda e: self._publish(plan_id, e), state=state)
 
-        def started(execution_id: str) -> None:  # persisted before the run is sent: a restart can ask for it
-            self.store.save_state(
-                plan_id, {**walk.state(), "pending": {"execution_id": execution_id}}, wall_ns()
-            )
+        def started(
+            role: str, execution_id: str
+        ) -> None:  # saved before the run is sent: a restart asks for it
+            pending = {"execution_id": execution_id, "role": role}
+            self.store.save_state(plan_id, {**walk.state(), "pending": pending}, wall_ns())
 
-        executor = BusExecutor(
-            self.session, self.cell, embodiment, self.wall_timeout_s, on_start=started, resume=resume
+        executor = RoleExecutor(
+            {
+                role: BusExecutor(
+                    self.session,
+                    self.cell,
+                    emb,
+                    self.wall_timeout_s,
+                    on_start=functools.partial(started, role),
+                    resume=resume[1] if role == resume[0] else "",
+                )
+                for role, emb in bindings.items()
+            }
         )
         status = "done"
         try:
@@ -334,13 +369,18 @@ class Broker:
             )
             return PlanCancelReply(ok=False, reason=why)
         run.cancelled.set()
-        try:  # preempt the primitive under way: the arm stops, the walk ends 'preempted'
-            self.bus.query(
-                keys.executor_cancel(self.cell, side_of(run.embodiment)),
-                CancelRequest(),
-                CancelReply,
-                timeout_s=5.0,
+        silent = []
+        for (
+            emb
+        ) in run.embodiments:  # preempt the primitive under way: the arm stops, the walk ends 'preempted'
+            try:
+                self.bus.query(
+                    keys.executor_cancel(self.cell, side_of(emb)), CancelRequest(), CancelReply, timeout_s=5.0
+                )
+            except (TimeoutError, RuntimeError, codec.CodecError) as e:
+                silent.append(f"{emb}: {e}")
+        if silent:
+            return PlanCancelReply(
+                ok=True, reason=f"cancelled; executor(s) did not answer: {'; '.join(silent)}"
             )
-        except (TimeoutError, RuntimeError, codec.CodecError) as e:
-            return PlanCancelReply(ok=True, reason=f"cancelled; the executor did not answer: {e}")
         return PlanCancelReply(ok=True)
