@@ -199,6 +199,25 @@ def executor_result(c: str, side: str) -> str:
     return f"{cell(c)}/executor/{side}/result"
 
 
+# ------------------------------------------------------------------ perception (issue 5)
+#
+#    mp/{c}/perception/detect               queryable DetectRequest -> DetectReply
+#    mp/{c}/perception/cap                  queryable CapRequest -> CapReply
+#    mp/{c}/perception/annotated            AnnotatedImage stream (one per answered query)
+
+
+def perception_detect(c: str) -> str:
+    return f"{cell(c)}/perception/detect"
+
+
+def perception_cap(c: str) -> str:
+    return f"{cell(c)}/perception/cap"
+
+
+def perception_annotated(c: str) -> str:
+    return f"{cell(c)}/perception/annotated"
+
+
 # ------------------------------------------------------------------ plan broker (issue 4)
 #
 #    mp/{c}/broker/submit                   queryable PlanSubmit -> PlanSubmitReply

@@ -453,3 +453,82 @@ class PlanEventMsg:
     path: str
     name: str
     detail: str = ""
+
+
+# ------------------------------------------------------------------ perception (issue 5)
+
+
+@message("mp.DetectRequest")
+class DetectRequest:
+    """Find the objects inside a known region from one head-camera snapshot (never from truth).
+
+    ``bounds_min`` / ``bounds_max``: (3,) m, base frame: the pass-through filter (e.g. the box's inside,
+    or the table top up to some height).  ``seed``: for any random choice the service makes.
+    """
+    bounds_min: Floats
+    bounds_max: Floats
+    camera: str = "head_rgbd"
+    seed: int = 0
+
+
+@message("mp.ObjectCluster")
+class ObjectCluster:
+    """One cluster of points above the support plane.
+
+    ``centroid`` (3,) m; ``axes`` (9,) the 3x3 principal axes, row-major, *columns* the eigenvectors
+    (major first), right-handed; ``extent`` (3,) m, the cluster's size along each axis; ``top_z`` m,
+    its highest point.  ``approaches``: approach vectors from the simple grasp generator, as poses
+    (7,) (x y z qw qx qy qz): the position is the point of the object the hand approaches (for a top
+    approach, the top centre), the rotation the hand frame there (z along the approach direction,
+    into the object; x across the object's narrow side, the fingers' closing axis).  An executor puts
+    its own hand frame back along -z by its finger length.
+    """
+    centroid: Floats
+    axes: Floats
+    extent: Floats
+    top_z: float
+    n_points: int
+    approaches: tuple[Pose, ...] = ()
+
+
+@message("mp.DetectReply")
+class DetectReply:
+    """The clusters found (empty: none left), or the error that kept perception from looking."""
+    stamp_ns: int  # the snapshot's sim time
+    clusters: tuple[ObjectCluster, ...] = ()
+    plane: Floats = ()  # (4,) a b c d of the support plane removed, base frame
+    n_points: int = 0  # points inside the bounds before the plane was removed
+    error: str = ""
+
+
+@message("mp.CapRequest")
+class CapRequest:
+    """Find the cap of a (held) bottle whose top is near ``near`` (3,) m, base frame, within ``radius_m``."""
+    near: Floats
+    radius_m: float = 0.12
+    camera: str = "head_rgbd"
+
+
+@message("mp.CapReply")
+class CapReply:
+    """The cap's centre (3,) m and a top approach vector (a pose as in :class:`ObjectCluster`)."""
+    stamp_ns: int
+    found: bool
+    centre: Floats = ()
+    approach: Pose | None = None
+    error: str = ""
+
+
+@message("mp.AnnotatedImage")
+class AnnotatedImage:
+    """What perception saw, for people: the RGB image with clusters and approaches drawn in.
+
+    ``data``: (height, width, 3) uint8 RGB bytes when ``encoding`` is ``rgb8``, or a JPEG/PNG file's bytes.
+    """
+    stamp_ns: int
+    camera: str
+    width: int
+    height: int
+    encoding: str  # rgb8 | jpeg | png
+    data: bytes
+    caption: str = ""
