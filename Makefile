@@ -35,7 +35,7 @@ demo: setup
 	$(VENV)/bin/python -m services.tools.demo
 
 bench: setup
-	$(VENV)/bin/python -m tests.bench.run_all
+	$(VENV)/bin/python -m tests.bench.run_all; rc=$$?; $(VENV)/bin/python -m tests.bench.bench_perception && exit $$rc
 
 lint: setup
 	$(VENV)/bin/ruff check common services tests

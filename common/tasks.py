@@ -26,7 +26,9 @@ outcomes.  A sub-task's outcomes are the events its node emits in the parent.  F
 Parameter values are literals, plan inputs (``$inputs.NAME``) or results of earlier nodes
 (``$nodes.ID.outputs.KEY`` / ``$nodes.ID.measurements.KEY``), resolved at run time.  ``on`` maps
 each event the node can emit to a node id or an outcome; ``default`` catches the events not listed.
-A primitive's ``preempted`` needs no edge: a cancel ends the whole plan ``preempted``.
+A primitive's ``preempted`` needs no edge: a cancel ends the whole plan ``preempted``.  A node in a
+loop may bound its visits (``max_visits: 5``): entered a sixth time in one run of its task, it does
+not run and emits ``max_visits`` instead, which needs an edge like any other event.
 
 *Roles* let one plan use several embodiments (Fig. 3.18: one arm holds the bottle, the other turns
 its cap).  A task declares ``roles: {holder: {doc: ...}, turner: {...}}`` and each node names the role
@@ -60,6 +62,8 @@ DEFAULT_EVENT = "default"
 DEFAULT_ROLE = "main"
 #: Events no edge needs to name: a cancel ends the plan ``preempted``, whatever node is running.
 IMPLICIT_EVENTS = ("preempted",)
+#: The event of a node entered more than its ``max_visits`` times in one run of its task (it does not run).
+MAX_VISITS_EVENT = "max_visits"
 #: Input types, and what a value of each must be.
 INPUT_TYPES = ("pose", "position", "number", "integer", "boolean", "string", "list", "any")
 REF_RE = re.compile(
@@ -137,6 +141,12 @@ TASK_SCHEMA: dict[str, Any] = {
                         "pattern": ID_RE,
                         "description": "the role (embodiment) that runs the node; default 'main'",
                     },
+                    "max_visits": {
+                        "type": "integer",
+                        "minimum": 1,
+                        "description": "entered more often than this (a loop), the node does not run and "
+                        "emits 'max_visits' instead",
+                    },
                     "params": {
                         "type": "object",
                         "description": "literals, $inputs.NAME or "
@@ -182,6 +192,7 @@ class Node:
     params: Mapping[str, Any]
     on: Mapping[str, str]
     role: str | None = None
+    max_visits: int | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -227,6 +238,7 @@ def task_from_doc(doc: Any, file: str = "<plan>") -> Task:
             params=dict(n.get("params") or {}),
             on=dict(n["on"]),
             role=n.get("role"),
+            max_visits=n.get("max_visits"),
         )
         for n in doc["nodes"]
     )
@@ -391,11 +403,12 @@ def _entry_index(vocabularies: Sequence[Sequence[Mapping[str, Any]]]) -> dict[st
 
 def node_events(node: Node, entries: Mapping[str, Mapping[str, Any]], library: Library) -> list[str] | None:
     """The events a node can emit (None when its primitive or task is unknown)."""
+    extra = [MAX_VISITS_EVENT] if node.max_visits is not None else []
     if node.primitive is not None:
         entry = entries.get(node.primitive)
-        return None if entry is None else [e for e in entry["events"] if e not in IMPLICIT_EVENTS]
+        return None if entry is None else [e for e in entry["events"] if e not in IMPLICIT_EVENTS] + extra
     sub = library.get(node.task or "")
-    return None if sub is None else list(sub.outcomes)
+    return None if sub is None else list(sub.outcomes) + extra
 
 
 def _successors(task: Task) -> dict[str, set[str]]:

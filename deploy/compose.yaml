@@ -71,6 +71,18 @@ services:
       <<: *health
       test: [CMD, mp, ps, --alive, sim]
 
+  perception:
+    <<: *service
+    # Objects, approach vectors and caps from the head camera's snapshots (Sec. 3.4.1-3.4.3); idle until queried.
+    command: [python, -m, services.perception]
+    environment:
+      MP_CELL: ${MP_CELL:-cell0}
+      MP_CONNECT: ${MP_CONNECT:-tcp/router:7447}
+    depends_on: *after-sim
+    healthcheck:
+      <<: *health
+      test: [CMD, mp, ps, --alive, perception]
+
   arm-right:
     <<: *service
     command: [python, -m, services.arm, --side, right, --clock, "${MP_CLOCK:-realtime}"]

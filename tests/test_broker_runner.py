@@ -13,6 +13,7 @@ import pytest
 
 from common import tasks
 from services.broker import runner
+from services.broker.plan_cli import local_vocabularies
 from services.broker.runner import NodeResult, PlanError, PlanRun
 from tests.test_tasks import base_doc
 
@@ -251,3 +252,69 @@ def test_each_node_runs_on_its_role_and_a_sub_task_runs_on_its_nodes_role():
     assert any(
         i.field == "role" and "unknown role 'helper'" in i.message for i in tasks.validate(bad, library, [])
     )
+
+
+def _found(x: float) -> NodeResult:
+    approach = [x, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0]
+    above = [x, 0.0, 1.08, 0.0, 1.0, 0.0, 0.0]
+    return NodeResult(
+        "found",
+        outputs={"approach": approach, "approach_waypoints": [above], "carry_waypoints": [above], "count": 1},
+    )
+
+
+EMPTY_BOX_INPUTS = {"box_min": [0.3, -0.15, 0.75], "box_max": [0.6, 0.15, 0.9], "place_approach": B}
+
+
+def test_empty_box_repeats_its_pick_and_place_until_none_is_left():
+    """The library's empty_box with a scripted perceptual primitive: three objects, one pick failing once."""
+    script = {
+        "detect_objects": [_found(0.40), _found(0.45), _found(0.45), _found(0.50), NodeResult("none_left")],
+        "grasp": [NodeResult("success"), NodeResult("no_contact")],
+    }
+    ex = ScriptedExecutor(**script)
+    events = []
+    run = PlanRun(library_task("empty_box"), tasks.Library(), EMPTY_BOX_INPUTS, on_event=events.append)
+    assert run.run(ex) == "success"
+    looks = [p for name, p in ex.calls if name == "detect_objects"]
+    assert len(looks) == 5 and all(p["bounds_min"] == EMPTY_BOX_INPUTS["box_min"] for p in looks)
+    # each pick goes to the object the latest look found, and the failed one is looked at again
+    to_objects = [p["target"][0] for name, p in ex.calls if name == "transport" and p["target"] != B]
+    assert to_objects == [0.40, 0.45, 0.45, 0.50]
+    assert [p["waypoints"] for name, p in ex.calls if name == "transport" and p["target"] == B][0] == [
+        [0.40, 0.0, 1.08, 0.0, 1.0, 0.0, 0.0]
+    ]
+    assert [e.name for e in events if e.kind == "outcome"][-1] == "success"
+
+
+def test_a_loop_past_max_visits_ends_by_its_edge():
+    ex = ScriptedExecutor(detect_objects=[_found(0.4)] * 30, grasp=[NodeResult("no_contact")] * 30)
+    events = []
+    run = PlanRun(library_task("empty_box"), tasks.Library(), EMPTY_BOX_INPUTS, on_event=events.append)
+    assert run.run(ex) == "failure"
+    assert sum(1 for name, _ in ex.calls if name == "detect_objects") == 16
+    stop = [e for e in events if e.kind == "event" and e.name == "max_visits"]
+    assert stop and "look entered 17 times (max 16)" in stop[0].detail
+    # max_visits is an event like the others: a node with the bound must route it
+    doc = {
+        "task": "t",
+        "outcomes": ["done"],
+        "nodes": [
+            {
+                "id": "a",
+                "primitive": "explore",
+                "max_visits": 2,
+                "on": {
+                    "contact": "a",
+                    "no_contact": "done",
+                    "success": "done",
+                    "failure": "done",
+                    "timeout": "done",
+                },
+            }
+        ],
+    }
+    issues = tasks.validate(tasks.task_from_doc(doc, "t.yaml"), tasks.Library(), local_vocabularies())
+    assert [str(i) for i in issues] == [
+        "t.yaml:node a:on: events ['max_visits'] go nowhere: give each a next node, or add 'default'"
+    ]

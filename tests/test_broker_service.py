@@ -41,17 +41,20 @@ INPUTS = ["--input", f"object_approach={json.dumps(A)}", "--input", f"place_appr
 
 
 class FakeExecutor:
-    """The right executor's queryables, answering from a script: {primitive: deque of (event, delay_s)}."""
+    """An executor's queryables, answering from a script: {primitive: deque of (event, delay_s[, outputs])}.
 
-    def __init__(self, session, side: str = "right"):
+    Its ``detect_objects`` is the scripted fake perceptual primitive of the empty_box test."""
+
+    def __init__(self, session, side: str = "right", embodiment: str = ""):
         self.session, self.side = session, side
+        self.embodiment = embodiment or f"torso/{side}"
         self.calls: list[tuple[str, dict]] = []
         self.script: dict[str, deque] = {}
         self.cancelled = threading.Event()
         self.executions: dict[str, PrimitiveResult | None] = {}  # id -> its result, None while it runs
-        voc = vocabulary.build(vocabulary.embodiment_for(f"torso/{side}"))
+        voc = vocabulary.build(vocabulary.embodiment_for(self.embodiment))
         self.voc = Vocabulary(
-            embodiment=f"torso/{side}",
+            embodiment=self.embodiment,
             hand_kind=voc.embodiment.hand_kind,
             modules=voc.modules,
             skipped=voc.skipped,
@@ -71,14 +74,12 @@ class FakeExecutor:
         self.calls.append((req.primitive, json.loads(req.params_json)))
         self.executions[req.execution_id] = None
         reply(query, RunReply(accepted=True, execution_id=req.execution_id))
-        event, delay = (
-            (self.script.get(req.primitive) or deque([("success", 0.0)])).popleft()
-            if self.script.get(req.primitive)
-            else ("success", 0.0)
+        event, delay, *outputs = (
+            self.script[req.primitive].popleft() if self.script.get(req.primitive) else ("success", 0.0)
         )
-        threading.Thread(target=self._finish, args=(req, event, delay), daemon=True).start()
+        threading.Thread(target=self._finish, args=(req, event, delay, *outputs), daemon=True).start()
 
-    def _finish(self, req: RunRequest, event: str, delay: float) -> None:
+    def _finish(self, req: RunRequest, event: str, delay: float, outputs: dict | None = None) -> None:
         if self.cancelled.wait(delay):
             event = "preempted"
         result = PrimitiveResult(
@@ -86,11 +87,11 @@ class FakeExecutor:
             tick=0,
             execution_id=req.execution_id,
             primitive=req.primitive,
-            embodiment=f"torso/{self.side}",
+            embodiment=self.embodiment,
             event=event,
             message=f"scripted {event}",
             measurements={},
-            outputs_json="{}",
+            outputs_json=json.dumps(outputs or {}),
             duration_s=0.1,
             ticks=50,
         )
@@ -341,3 +342,41 @@ def test_a_plan_with_two_roles_runs_each_node_on_its_embodiment(cell):
         assert left.calls[1][1]["target"] == A
     finally:
         left.close()
+
+
+def test_empty_box_loops_until_the_perceptual_primitive_reports_none_left(cell):
+    endpoint, _, fake, _, _ = cell
+    found = [("found", 0.0, {"approach": [x, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0], "approach_waypoints": [],
+                             "carry_waypoints": [], "count": 3}) for x in (0.40, 0.45, 0.55)]
+    fake.script["detect_objects"] = deque([*found, ("none_left", 0.0)])
+    inputs = ["--input", "box_min=[0.3,-0.15,0.75]", "--input", "box_max=[0.6,0.15,0.9]",
+              "--input", f"place_approach={json.dumps(B)}"]
+    done = mp(endpoint, "submit", "plans/empty_box.yaml", "--embodiment", "torso/right", *inputs, "--wait")
+    assert done.returncode == 0, done.stdout + done.stderr
+    plan_id = done.stdout.split()[1]
+    st = json.loads(mp(endpoint, "status", plan_id, "--json").stdout)[0]
+    assert (st["status"], st["outcome"]) == ("done", "success"), st
+    calls = [p for p, _ in fake.calls]
+    assert calls == ["detect_objects", *["transport", "grasp", "transport", "place", "release",
+                                         "detect_objects"] * 3]
+    grasped_at = [q["target"][0] for p, q in fake.calls if p == "transport" and q["target"] != B]
+    assert grasped_at == [0.40, 0.45, 0.55]
+    looks = [e for e in st["events"] if e["kind"] == "entered" and e["name"] == "look"]
+    assert len(looks) == 4
+
+
+def test_a_plan_needing_a_primitive_the_embodiment_cannot_have_is_refused_with_the_reason(cell):
+    endpoint, session, _, _, tmp_path = cell
+    panda = FakeExecutor(session, "arm", "panda/arm")
+    try:
+        path = tmp_path / "hand_over.yaml"
+        path.write_text(TWO_ARMS)
+        out = mp(endpoint, "submit", str(path), "--embodiment", "holder=torso/right",
+                 "--embodiment", "turner=panda/arm", "--input", f"p={json.dumps(A)}")
+        assert out.returncode != 0
+        assert ("panda/arm cannot run ['unscrew'] (role 'turner')" in out.stdout
+                and "[panda/arm: unscrew: needs a hand kind in ['barrett', 'sdh2'], this embodiment has "
+                    "'parallel']" in out.stdout), out.stdout
+        assert panda.calls == []
+    finally:
+        panda.close()

@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from common import codec, keys
@@ -23,8 +24,11 @@ from common.messages import (
     ArmState,
     CancelReply,
     CancelRequest,
+    DetectReply,
+    DetectRequest,
     ExecutionQuery,
     ExecutionStatus,
+    ObjectCluster,
     PrimitiveFeedback,
     PrimitiveResult,
     RunReply,
@@ -33,7 +37,9 @@ from common.messages import (
     Vocabulary,
 )
 from common.service import Bus
+from common.service import reply as send_reply
 from services.executor import vocabulary
+from services.executor.cli import run_primitive
 from tests.zenoh_helpers import ROOT, Service, peer, router, wait_alive
 
 CELL = "exec"
@@ -259,3 +265,30 @@ def test_bad_requests_are_refused_with_reasons(cell):
         assert follow.results.get(timeout=30).event == "preempted"
     finally:
         follow.close()
+
+
+def test_a_perceptual_primitive_asks_perception_over_the_bus_and_fails_named_without_it(cell):
+    """A scripted perception neighbour (in this test process) answers the real executor's detect_objects."""
+    _, session, _ = cell
+    top = (0.5, -0.2, 0.82, 0.0, 1.0, 0.0, 0.0)  # a top approach: hand z down
+    found = DetectReply(stamp_ns=1, n_points=900, clusters=(ObjectCluster(
+        centroid=(0.5, -0.2, 0.79), axes=tuple(np.eye(3).ravel().tolist()), extent=(0.06, 0.06, 0.07),
+        top_z=0.82, n_points=900, approaches=(top,)),))
+    asked = []
+
+    def answer(query) -> None:
+        asked.append(codec.decode(query.payload, DetectRequest))
+        send_reply(query, found)
+
+    fake = session.declare_queryable(keys.perception_detect(CELL), answer)
+    try:
+        _, result = run_primitive(session, CELL, SIDE, "detect_objects", {"pick": "largest"}, 120.0)
+    finally:
+        fake.undeclare()
+    assert result is not None and result.event == "found", result
+    approach = json.loads(result.outputs_json)["approach"]
+    assert approach[:2] == pytest.approx([0.5, -0.2]) and approach[2] > 0.82 + 0.1  # the Barrett's fingers
+    assert asked and asked[0].bounds_min[2] < TABLE_Z_M
+    _, result = run_primitive(session, CELL, SIDE, "detect_objects", {"query_timeout_s": 1.0}, 120.0)
+    assert result is not None and result.event == "failure"
+    assert "perception did not answer" in result.message and keys.perception_detect(CELL) in result.message

@@ -17,7 +17,7 @@ from services.launcher.supervisor import loopback_endpoint, resolve_argv, rewrit
 REPO = Path(__file__).resolve().parents[1]
 DEPLOY = REPO / "deploy" / "compose.yaml"
 DEPLOY_ALIVE_NAMES = ("router", "sim", "arm-right", "arm-left", "hand-right", "hand-left", "recorder",
-                      "executor-right", "executor-left", "broker")
+                      "executor-right", "executor-left", "broker", "perception")
 DURATION_TOL_S = 1e-9
 
 

@@ -61,8 +61,8 @@ WALL_TIMEOUT_S = 600.0  # wall seconds for one primitive's result (lockstep runs
 
 # -- geometry of the scenes (models/*.xml, models/objects/*.xml)
 TABLE_Z_M = 0.75
-#: Fingertip from the palm frame along z, open: Barrett (right), SDH2 (left)
-FINGER_LENGTH_M = {"right": 0.144, "left": 0.175}
+#: Fingertip from the palm frame along z, open: Barrett (right), SDH2 (left), parallel gripper (panda's arm)
+FINGER_LENGTH_M = {"right": 0.144, "left": 0.175, "arm": 0.054}
 CLEARANCE_M = 0.015  # fingertips this far above the object's top at the approach
 TOP_M = {"grasp_cylinder": 0.12, "grasp_stapler": 0.032, "grasp_wood_block": 0.045}  # object heights
 OFFSET_M = 0.03  # the issue's off-axis approach, along the hand x axis (the fingers' closing axis)
@@ -96,9 +96,10 @@ SLIDE_PALM_Z_M = 0.945  # palm height of the hook over the block (F3 pressing on
 class Cell:
     """The test's peer: runs primitives, moves the arm, watches states, feedback and truth."""
 
-    def __init__(self, session, runs: Path, endpoint: str = "", side: str = SIDE):
+    def __init__(self, session, runs: Path, endpoint: str = "", side: str = SIDE, robot: str = "torso"):
         self.session, self.bus, self.runs, self.endpoint = session, Bus(session), runs, endpoint
-        self.side = side
+        self.side, self.robot = side, robot
+        self.embodiment = f"{robot}/{side}"
         self.lock = threading.Lock()
         self.states: list[ArmState] = []
         self.feedback: list[PrimitiveFeedback] = []
@@ -108,7 +109,7 @@ class Cell:
             self.bus.subscribe(keys.truth(CELL, "state"), TruthState, self._on_truth),
             self.bus.subscribe(keys.executor_feedback(CELL, side), PrimitiveFeedback, self._on_feedback),
         ]
-        self.kin = ArmKinematics.from_cell(side)
+        self.kin = ArmKinematics.from_cell(side, robot)
 
     def _on_state(self, m: ArmState, _k) -> None:
         with self.lock:
@@ -224,15 +225,18 @@ class Cell:
 
 
 @contextlib.contextmanager
-def running_cell(side: str, logs: Path, runs: Path):
-    """Router, lockstep sim, ``side``'s arm, hand and executor, and a recorder; the test's :class:`Cell`."""
+def running_cell(side: str, logs: Path, runs: Path, robot: str = "torso"):
+    """Router, lockstep sim of the cell model ``robot``, ``side``'s arm, hand and executor, and a recorder;
+    the test's :class:`Cell`."""
+    model = ["--cell-model", robot]
     with router() as endpoint, peer(endpoint) as session:
         services = [
             Service("services.sim", ["--clock", "lockstep", "--wait-members", "2", "--period-ms", PERIOD_MS,
-                                     "--scenario", "empty", "--truth-every", "5"], endpoint, CELL, logs),
-            Service("services.arm", ["--side", side, "--clock", "lockstep"], endpoint, CELL, logs),
-            Service("services.hand", ["--side", side, "--clock", "lockstep"], endpoint, CELL, logs),
-            Service("services.executor", ["--embodiment", f"torso/{side}"], endpoint, CELL, logs),
+                                     "--scenario", "empty", "--truth-every", "5", *model],
+                    endpoint, CELL, logs),
+            Service("services.arm", ["--side", side, "--clock", "lockstep", *model], endpoint, CELL, logs),
+            Service("services.hand", ["--side", side, "--clock", "lockstep", *model], endpoint, CELL, logs),
+            Service("services.executor", ["--embodiment", f"{robot}/{side}"], endpoint, CELL, logs),
             Service("services.recorder", ["--output-dir", str(runs), "--topics", keys.executor_all(CELL)],
                     endpoint, CELL, logs),
         ]
@@ -241,7 +245,7 @@ def running_cell(side: str, logs: Path, runs: Path):
             names = (f"arm-{side}", f"hand-{side}", f"executor-{side}", "recorder")
             for svc, name in zip(services[1:], names, strict=True):
                 assert wait_alive(session, keys.alive(CELL, name), 90), svc.log()
-            c = Cell(session, runs, endpoint, side)
+            c = Cell(session, runs, endpoint, side, robot)
             deadline = time.monotonic() + 30
             while not c.states:
                 assert time.monotonic() < deadline, "no arm state"
@@ -525,10 +529,10 @@ def test_unscrew_removes_the_cap(cell, bottle):
 
 
 #: B is 15 cm from A along base y, toward the torso's midline
-PLACE_SHIFT_M = {"right": (0.0, 0.15, 0.0), "left": (0.0, -0.15, 0.0)}
+PLACE_SHIFT_M = {"right": (0.0, 0.15, 0.0), "left": (0.0, -0.15, 0.0), "arm": (0.0, 0.15, 0.0)}
 PLACE_TOL_M = 0.02  # the object stands this close to B (m, in the table plane)
 #: The cylinder's scenario seed per side: on that hand's half of the table
-CYLINDER_SEED = {"right": 0, "left": 3}
+CYLINDER_SEED = {"right": 0, "left": 3, "arm": 0}
 
 
 def pick_and_place_a_to_b(cell: Cell) -> None:
@@ -541,7 +545,7 @@ def pick_and_place_a_to_b(cell: Cell) -> None:
     shift = PLACE_SHIFT_M[cell.side]
     place = [*(np.array(approach[:3]) + shift + [0, 0, 0.02]), *approach[3:]]
     env = {**os.environ, "MP_CONNECT": cell.endpoint, "MP_CELL": CELL}
-    args = ["plan", "run", "plans/pick_and_place.yaml", "--embodiment", f"torso/{cell.side}",
+    args = ["plan", "run", "plans/pick_and_place.yaml", "--embodiment", cell.embodiment,
             "--input", f"object_approach={json.dumps(approach)}",
             "--input", f"place_approach={json.dumps(place)}",
             "--input", f"approach_waypoints={json.dumps([above])}",
@@ -561,3 +565,11 @@ def pick_and_place_a_to_b(cell: Cell) -> None:
 @UNSTABLE_CYLINDER
 def test_the_pick_and_place_plan_moves_the_cylinder_from_a_to_b(cell):
     pick_and_place_a_to_b(cell)
+
+
+def test_the_same_pick_and_place_plan_moves_the_cylinder_on_the_panda(tmp_path):
+    """The unchanged plans/pick_and_place.yaml on a second, different embodiment: panda/arm."""
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "runs").mkdir()
+    with running_cell("arm", tmp_path / "logs", tmp_path / "runs", robot="panda") as c:
+        pick_and_place_a_to_b(c)

@@ -43,7 +43,7 @@ LOG_EVERY_S = 5.0
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m services.arm", description=__doc__.split("\n\n")[0])
-    p.add_argument("--side", choices=keys.SIDES, required=True)
+    p.add_argument("--side", choices=keys.ALL_SIDES, required=True)
     p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
                    help="lockstep: wait for the arm's commanders each tick and ack the sim's barrier")
     p.add_argument("--cell-model", default="torso", help="cell model name, models/<name>.xml (as the sim)")

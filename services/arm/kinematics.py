@@ -184,11 +184,14 @@ class ArmKinematics:
 
         device = arm_device(build_cell(cell), side)
         load = HandLoad(mass_kg=float(device.load_mass), com_ft=np.array(device.load_com, dtype=float))
-        return cls(side, arm_mjcf(side, cell), velocity_limit=device.vel_limits, hand_load=load)
+        kin = cls(side, arm_mjcf(side, cell), velocity_limit=device.vel_limits, hand_load=load)
+        kin.cell = cell
+        return kin
 
     def __init__(self, side: str, mjcf_path: str | pathlib.Path, velocity_limit=None,
                  hand_load: HandLoad | None = None):
         self.side = side
+        self.cell = "torso"  # the cell model it is from (from_cell sets it; a collision model needs it)
         self.path = str(mjcf_path)
         mj = mujoco.MjModel.from_xml_path(self.path)
         self.joint_names = tuple(f"{side}_j{i}" for i in range(1, N_JOINTS + 1))

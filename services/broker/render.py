@@ -142,6 +142,20 @@ def _anchor(pos, nid: str, toward: tuple[float, float], is_outcome: bool) -> tup
     return x, y + (NODE_H / 2 if dy > 0 else -NODE_H / 2)
 
 
+def _blocked(pos: Mapping[str, tuple[float, float]], src: str, dst: str) -> bool:
+    """Whether the straight segment from ``src`` down to ``dst`` passes through another node's box."""
+    (x0, y0), (x1, y1) = pos[src], pos[dst]
+    if y1 >= y0:
+        return False
+    for nid, (x, y) in pos.items():
+        if nid in (src, dst) or not (y1 < y < y0):
+            continue
+        xl = x0 + (x1 - x0) * (y - y0) / (y1 - y0)  # the segment's x at that node's height
+        if abs(xl - x) < NODE_W / 2:
+            return True
+    return False
+
+
 def _draw_edges(ax, task: Task, pos: Mapping[str, tuple[float, float]]) -> None:
     grouped: dict[tuple[str, str], list[str]] = {}
     for n in task.nodes:
@@ -153,6 +167,10 @@ def _draw_edges(ax, task: Task, pos: Mapping[str, tuple[float, float]]) -> None:
         if src == dst:  # a loop on itself
             a, b = (x0 + NODE_W / 2, y0 + 0.15), (x0 + NODE_W / 2, y0 - 0.15)
             style, label_at = "arc3,rad=-1.8", (x0 + NODE_W / 2 + 0.7, y0)
+        elif _blocked(pos, src, dst):  # a straight line would cross a node: bend around the right side
+            a, b = (x0 + NODE_W / 2, y0), (x1 + NODE_W / 2 if dst not in task.outcomes else x1 + 0.42, y1)
+            style = "arc3,rad=-0.5"
+            label_at = (max(a[0], b[0]) + 0.7, (a[1] + b[1]) / 2)
         else:
             back = y1 >= y0 and dst not in task.outcomes  # a cycle: bend around the left side
             a = (x0 - NODE_W / 2, y0) if back else _anchor(pos, src, (x1, y1), False)

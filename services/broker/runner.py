@@ -21,7 +21,7 @@ import dataclasses
 from collections.abc import Callable, Mapping
 from typing import Any, Protocol
 
-from common.tasks import DEFAULT_EVENT, DEFAULT_ROLE, Library, Task, parse_ref, sub_roles
+from common.tasks import DEFAULT_EVENT, DEFAULT_ROLE, MAX_VISITS_EVENT, Library, Task, parse_ref, sub_roles
 
 #: Node visits after which a plan is stopped as a runaway loop.
 MAX_STEPS = 10_000
@@ -175,6 +175,15 @@ class PlanRun:
         frame = self.frames[-1]
         task = self._task(frame)
         node = task.node(frame["node"])
+        visits = frame.setdefault("visits", {})
+        visits[node.id] = visits.get(node.id, 0) + 1
+        if node.max_visits is not None and visits[node.id] > node.max_visits:
+            self._emit(
+                "event",
+                MAX_VISITS_EVENT,
+                f"{node.id} entered {visits[node.id]} times (max {node.max_visits})",
+            )
+            return self._follow(MAX_VISITS_EVENT)
         params = self.resolve(node.params, frame, task)
         if node.task is not None:
             sub = self.library.get(node.task)

@@ -57,6 +57,18 @@ def wall_ns() -> int:
     return time.time_ns()
 
 
+def _with_reasons(issue: str, skipped: dict[str, tuple[str, ...]]) -> str:
+    """``issue`` with the executors' own word on each primitive it names that they left out of their
+    vocabulary (``Vocabulary.skipped``: ``"unscrew: needs a hand kind in [...]"``)."""
+    why = [
+        f"{emb}: {entry}"
+        for emb, entries in skipped.items()
+        for entry in entries
+        if ":" in entry and f"'{entry.split(':', 1)[0]}'" in issue and "no primitive for" not in entry
+    ]
+    return issue + "".join(f" [{w}]" for w in why)
+
+
 @dataclasses.dataclass
 class Running:
     plan_id: str
@@ -158,17 +170,18 @@ class Broker:
             busy = [(e, r.plan_id) for r in self.running.values() for e in r.embodiments if e in wanted]
         if busy:
             return refuse(*(f"{e} is busy: plan {pid} runs on it" for e, pid in busy))
-        vocabularies = {}
+        vocabularies, skipped = {}, {}
         for emb in sorted(wanted):
             try:
                 voc = fetch_vocabulary(self.bus, self.cell, side_of(emb))
             except (TimeoutError, RuntimeError, codec.CodecError) as e:
                 return refuse(f"no executor for {emb}: {e}")
             vocabularies[emb] = json.loads(voc.document_json)
+            skipped[emb] = voc.skipped
         issues = tasks.validate(task, self.library, list(vocabularies.values()), inputs)
         issues += tasks.check_bindings(task, self.library, bindings, vocabularies)
         if issues:
-            return refuse(*(str(i) for i in issues))
+            return refuse(*(_with_reasons(str(i), skipped) for i in issues))
         plan_id = uuid.uuid4().hex[:12]
         self.store.add(plan_id, task.name, doc, req.embodiment, inputs, wall_ns())
         self._start(plan_id, bindings, self._walk, (task, inputs, bindings))

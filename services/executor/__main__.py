@@ -22,12 +22,13 @@ from common.clock import ns_to_s, wait_period_ns
 from common.config import add_common_args, config_from_args
 from common.service import alive, stop_event
 from services.executor import vocabulary
+from services.executor.queries import BusQueryPort
 from services.executor.service import ExecutorService
 
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m services.executor", description=__doc__.split("\n\n")[0])
-    p.add_argument("--embodiment", required=True, help="torso/right | torso/left")
+    p.add_argument("--embodiment", required=True, help="torso/right | torso/left | panda/arm")
     p.add_argument("--period-ms", type=float, default=0.0,
                    help="control period of the cell, ms (default 0: read it from the cell's clock)")
     p.add_argument("--clock-wait-s", type=float, default=120.0,
@@ -58,7 +59,11 @@ def main(argv: list[str] | None = None) -> int:
                 return 0 if stop.is_set() else 1
             emb = dataclasses.replace(emb, period_s=ns_to_s(period_ns))
         log.info("control period %.3f ms", emb.period_s * 1e3)
-        serve(session, args, emb, name, log, stop)
+        port = BusQueryPort(session)  # perceptual primitives ask perception through it
+        try:
+            serve(session, args, dataclasses.replace(emb, queries=port), name, log, stop)
+        finally:
+            port.close()
     log.info("stopped")
     return 0
 

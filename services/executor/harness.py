@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
-from common.cell import build_cell
+from common.cell import build_cell, cell_sides
 from common.messages import HandCommand, JointTrajectoryCommand, JointVelocityCommand, TwistCommand
 from services.arm.driver import ArmDriver
 from services.arm.kinematics import ArmKinematics
@@ -33,26 +33,30 @@ class Run:
 
 
 class InProcessCell:
-    """World + both arms' and hands' drivers, stepped in one loop.
+    """World + every arm's and hand's drivers, stepped in one loop.
 
     Args:
         scenario: scenario name (``models/scenarios``), e.g. ``"grasp_cylinder"``.
         seed: scenario seed.
         period_ns: control period.
+        cell: cell model (``torso``: sides right and left; ``panda``: side arm).
     """
 
-    def __init__(self, scenario: str = "empty", seed: int = 0, period_ns: int = 2_000_000):
-        self.world = World(cell="torso", scenario=scenario, seed=seed, control_period_ns=period_ns)
-        model = build_cell("torso")  # drivers get the model for kinematics only, never the sim's data
-        self.arms = {s: ArmDriver(ArmKinematics.from_cell(s)) for s in SIDES}
-        self.hands = {s: HandDriver(model, s) for s in SIDES}
+    def __init__(self, scenario: str = "empty", seed: int = 0, period_ns: int = 2_000_000,
+                 cell: str = "torso"):
+        self.cell = cell
+        self.sides = cell_sides(cell)
+        self.world = World(cell=cell, scenario=scenario, seed=seed, control_period_ns=period_ns)
+        model = build_cell(cell)  # drivers get the model for kinematics only, never the sim's data
+        self.arms = {s: ArmDriver(ArmKinematics.from_cell(s, cell)) for s in self.sides}
+        self.hands = {s: HandDriver(model, s) for s in self.sides}
         self.period_s = period_ns * 1e-9
         self._states = {}
         self.step()  # first states
 
     def embodiment(self, side: str) -> Embodiment:
-        kind = kind_for_side(side)
-        return Embodiment(name=f"torso/{side}", cell="inprocess", side=side, hand_kind=kind.name,
+        kind = kind_for_side(side, self.cell)
+        return Embodiment(name=f"{self.cell}/{side}", cell="inprocess", side=side, hand_kind=kind.name,
                           fingers=kind.fingers, period_s=self.period_s)
 
     def tick_of(self, side: str) -> Tick:
@@ -86,11 +90,11 @@ class InProcessCell:
     def step(self) -> None:
         """One control tick: states from the world through the drivers, commands back, physics."""
         tick = self.world.tick
-        for s in SIDES:
+        for s in self.sides:
             arm_state = self.arms[s].on_hw_state(self.world.arm_hw_state(s))
             hand_state = self.hands[s].on_hw_state(self.world.hand_hw_state(s))
             self._states[s] = (arm_state, hand_state)
-        for s in SIDES:
+        for s in self.sides:
             self.world.apply_arm(self.arms[s].command(tick))
             self.world.apply_hand(self.hands[s].command(tick))
         self.world.step_tick()

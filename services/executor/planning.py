@@ -31,7 +31,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from common.cell import SIDES, cell_spec
+from common.cell import KNOWN_SIDES, cell_spec
 from common.geometry import quat_to_rot, rot_to_quat, rotation_error
 from services.arm.kinematics import LIMIT_MARGIN_RAD, N_JOINTS, ArmKinematics
 
@@ -247,7 +247,7 @@ class CollisionModel:
     def _put_arms_home(self) -> None:
         """Every arm at its ``{side}_home_q`` (the other arm's pose is not the primitive's to know)."""
         m = self.model
-        for s in SIDES:
+        for s in KNOWN_SIDES:
             nid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, f"{s}_home_q")
             if nid < 0:
                 continue
@@ -589,7 +589,7 @@ class JointPlanner:
                  time_s: float = 2.0, seed: int = 0, backend: str = "auto",
                  cancel: threading.Event | None = None):
         self.kin = kin
-        self.collision = CollisionModel(kin.side, obstacles, clearance_m)
+        self.collision = CollisionModel(kin.side, obstacles, clearance_m, cell=kin.cell)
         if cancel is not None:
             self.collision.cancel = cancel
         self.time_s = time_s

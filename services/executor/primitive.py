@@ -209,6 +209,14 @@ class Embodiment:
     hand_kind: str  # "barrett" | "sdh2" | "parallel"
     fingers: tuple[str, ...]
     period_s: float  # control period
+    #: how a primitive asks other services (``services.executor.queries.QueryPort``); None: no bus
+    queries: Any = dataclasses.field(default=None, compare=False, repr=False)
+
+
+def cell_model(embodiment: Embodiment) -> str:
+    """The cell model an embodiment's arm is in: the robot part of its name (``panda/arm`` -> ``panda``)."""
+    robot, sep, _ = embodiment.name.partition("/")
+    return robot if sep and robot else "torso"
 
 
 # ------------------------------------------------------------------ the primitive

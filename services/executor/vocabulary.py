@@ -20,7 +20,7 @@ from services.executor.primitive import CommonParams, Embodiment, Primitive, Reg
 from services.hand.hands import kind_for_side
 
 #: Modules of services.executor.primitives that may provide primitives, in registration order.
-MODULES = ("basic", "grasp", "transport", "unscrew")
+MODULES = ("basic", "grasp", "transport", "unscrew", "gripper", "perception")
 PACKAGE = "services.executor.primitives"
 DEFAULT_PERIOD_S = 0.002
 
@@ -47,16 +47,21 @@ class Vocabulary:
         return [describe(self.registry.get(n)) for n in self.registry.names()]
 
 
+#: the embodiments: ``<cell model>/<side>`` (the cell model's arm sides, ``common.cell.cell_sides``)
+EMBODIMENTS = ("torso/right", "torso/left", "panda/arm")
+
+
 def embodiment_for(name: str, cell: str = "cell0", period_s: float = DEFAULT_PERIOD_S) -> Embodiment:
-    """``torso/right`` | ``torso/left`` -> the :class:`Embodiment` (hand kind and fingers of that side).
+    """``torso/right`` | ``torso/left`` | ``panda/arm`` -> the :class:`Embodiment` (hand kind and
+    fingers of that side of that cell model).
 
     Raises:
         ValueError: an unknown embodiment name (the valid ones listed).
     """
+    if name not in EMBODIMENTS:
+        raise ValueError(f"unknown embodiment {name!r}; valid: {sorted(EMBODIMENTS)}")
     robot, _, side = name.partition("/")
-    if robot != "torso" or side not in ("right", "left"):
-        raise ValueError(f"unknown embodiment {name!r}; valid: ['torso/left', 'torso/right']")
-    kind = kind_for_side(side)
+    kind = kind_for_side(side, robot)
     return Embodiment(name=name, cell=cell, side=side, hand_kind=kind.name, fingers=tuple(kind.fingers),
                       period_s=period_s)
 
@@ -78,7 +83,7 @@ def _fits(cls: type, embodiment: Embodiment) -> bool:
 def build(embodiment: Embodiment, modules: tuple[str, ...] = MODULES) -> Vocabulary:
     """Import the primitive modules and register the primitives that fit ``embodiment``."""
     registry = Registry()
-    ok, skipped = [], []
+    ok, skipped, unfit_all = [], [], []
     for mod_name in modules:
         try:
             module = importlib.import_module(f"{PACKAGE}.{mod_name}")
@@ -89,6 +94,7 @@ def build(embodiment: Embodiment, modules: tuple[str, ...] = MODULES) -> Vocabul
         count = 0
         for cls in _candidates(module):
             if not _fits(cls, embodiment):
+                unfit_all.append(cls)
                 continue
             try:
                 _check(cls)
@@ -101,7 +107,23 @@ def build(embodiment: Embodiment, modules: tuple[str, ...] = MODULES) -> Vocabul
             ok.append(mod_name)
         else:
             skipped.append(f"{mod_name}: no primitive for {embodiment.name}")
+    skipped += _unfit_reasons(unfit_all, registry, embodiment)
     return Vocabulary(embodiment, registry, tuple(ok), tuple(skipped))
+
+
+def _unfit_reasons(unfit: list[type], registry: Registry, embodiment: Embodiment) -> list[str]:
+    """Why each abstract name only offered by hand-specific classes is not on this embodiment.
+
+    E.g. ``unscrew: needs a hand kind in ['barrett', 'sdh2'], this embodiment has 'parallel'``: the
+    name the vocabulary lacks and why, so that a plan needing it is refused with the reason.
+    """
+    kinds_of: dict[str, list[str]] = {}
+    for cls in unfit:
+        name = getattr(cls, "name", None)
+        if isinstance(name, str) and name not in registry.names():
+            kinds_of.setdefault(name, []).extend(getattr(cls, "hand_kinds", None) or [])
+    return [f"{name}: needs a hand kind in {sorted(set(kinds))}, this embodiment has {embodiment.hand_kind!r}"
+            for name, kinds in kinds_of.items()]
 
 
 def _check(cls: type) -> None:

@@ -29,7 +29,7 @@ from services.hand.driver import HandDriver
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m services.hand", description=__doc__.splitlines()[0])
-    p.add_argument("--side", required=True, choices=keys.SIDES, help="which arm's hand")
+    p.add_argument("--side", required=True, choices=keys.ALL_SIDES, help="which arm's hand")
     p.add_argument("--clock", default="realtime", choices=["realtime", "lockstep"],
                    help="lockstep: wait for the hand's commanders each tick and ack the sim")
     p.add_argument("--cell-model", default="torso", help="cell model used for the taxel kinematics")

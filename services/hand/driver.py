@@ -139,6 +139,12 @@ class HandDriver:
         self._q_act = np.zeros(self.layout.n_act)
         self._index_cache: tuple[tuple[str, ...], np.ndarray, dict[str, int]] | None = None
 
+    def _spread_q(self) -> float:
+        """Measured spread (rotation) joint, rad; 0 for a hand without one (the parallel gripper)."""
+        if self.layout.spread_act is None:
+            return 0.0
+        return float(self._q_act[self.layout.spread_act])
+
     @property
     def last_stamp_ns(self) -> int:
         """Stamp of the last accepted HandHwState (0 before the first), ns."""
@@ -197,7 +203,7 @@ class HandDriver:
             shape = self._check_preshape(cmd.preshape)
             aperture = self._check_aperture(cmd.aperture)
             targets = {f: (1.0 - aperture if f in shape.active else 0.0) for f in self.fingers}
-            moving = self._last is None or abs(self._q_act[self.layout.spread_act] - shape.spread_rad) \
+            moving = self._last is None or abs(self._spread_q() - shape.spread_rad) \
                 > self.params.spread_tolerance  # no state yet: the spread is unknown, assume it moves
             self.preshape, self.spread_ref = shape, shape.spread_rad
             # turning the spread with flexed fingers sweeps them into each other: open them, then
@@ -206,7 +212,7 @@ class HandDriver:
             self._pending_stage = "opening" if moving else None
             self._pending_since_ns = self._last.stamp_ns if moving and self._last is not None else None
             if moving and self._last is not None:
-                self.spread_ref = float(self._q_act[self.layout.spread_act])
+                self.spread_ref = self._spread_q()
             for f in self.fingers.values():
                 self._set_hold(f, 0.0 if moving else targets[f.name])
         elif mode == "aperture":
@@ -287,7 +293,7 @@ class HandDriver:
                 r = f.closure if self._last is not None else f.r
             self._set_hold(f, r)
         if self._last is not None:
-            self.spread_ref = float(self._q_act[self.layout.spread_act])
+            self.spread_ref = self._spread_q()
 
     # ------------------------------------------------------------------ state
 
@@ -360,7 +366,7 @@ class HandDriver:
 
     def _start_where_it_is(self) -> None:
         """First state, no command yet: hold the hand as found (a restarted driver drops nothing)."""
-        spread = float(self._q_act[self.layout.spread_act])
+        spread = self._spread_q()
         self.preshape = min(self.kind.preshapes.values(), key=lambda p: abs(p.spread_rad - spread))
         self.spread_ref = spread
         for f in self.fingers.values():
@@ -423,7 +429,8 @@ class HandDriver:
         self._release_pending()
         effort = np.zeros(self.layout.n_act)
         q_ref = np.zeros(self.layout.n_act)
-        q_ref[self.layout.spread_act] = self.spread_ref
+        if self.layout.spread_act is not None:
+            q_ref[self.layout.spread_act] = self.spread_ref
         for f in self.fingers.values():
             self._step(f, dt)
             acts = list(self.layout.finger_acts[f.name])
@@ -452,7 +459,7 @@ class HandDriver:
             if late or all(f.closure <= p.open_tolerance for f in self.fingers.values()):
                 self._pending_stage, self._pending_since_ns = "turning", now
                 self.spread_ref = self.preshape.spread_rad
-        elif late or abs(self._q_act[self.layout.spread_act] - self.spread_ref) <= p.spread_tolerance:
+        elif late or abs(self._spread_q() - self.spread_ref) <= p.spread_tolerance:
             for f in self.fingers.values():
                 self._set_hold(f, self._pending[f.name])
             self._pending = self._pending_stage = None

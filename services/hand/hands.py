@@ -1,6 +1,6 @@
 """What each hand kind is: its fingers, closing joints, preshapes, and where they sit in a model.
 
-Two kinds, after the manuals of the real hands:
+Three kinds, after the manuals of the real hands:
 
 * ``barrett`` (right arm, BH8-like): one spread joint shared by F1 and F2, and per
   finger a proximal joint with the distal coupled to it by a joint equality (so
@@ -15,6 +15,9 @@ Two kinds, after the manuals of the real hands:
   finger follows by a joint equality).  Rotation 0: the two fingers parallel,
   opposing the thumb (cylindrical, hook); 60 deg: tripod (spherical); 90 deg:
   the two fingers opposed (pinch, central grasp).
+* ``parallel`` (the Panda cell's arm, Franka-Hand-like parallel-jaw gripper): two fingers on
+  prismatic joints, no spread joint; the only preshape is the pinch (the others need fingers that
+  wrap around an object, and the driver refuses them naming the valid one).
 
 A finger's *closure* is a number 0 (open) .. 1 (closed) mapped linearly onto its
 closing joints; the hand's *aperture* is ``1 - closure`` of the fingers a
@@ -25,6 +28,7 @@ taxel sites of one MjModel by the naming convention of the model contract.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import mujoco
@@ -32,8 +36,10 @@ import numpy as np
 
 from common.cell import hand_device
 
-#: hand kind mounted on each arm side
+#: hand kind mounted on each arm side of the torso cell (other cells: :func:`kinds_of_cell`)
 KIND_OF_SIDE = {"right": "barrett", "left": "sdh2"}
+#: hand kind of each hand model file (the cells' custom texts ``{side}_hand`` name the files)
+KIND_OF_FILE = {"barrett_bh8.xml": "barrett", "sdh2.xml": "sdh2", "parallel_gripper.xml": "parallel"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,16 +69,17 @@ class HandKind:
     """The static description of one kind of hand.
 
     Attributes:
-        name: ``barrett`` | ``sdh2``.
+        name: ``barrett`` | ``sdh2`` | ``parallel``.
         fingers: finger names, e.g. ``("f1", "f2", "f3")`` (also the pad names).
-        spread_joint: the preshape joint (name without the ``{side}_hand_`` prefix).
+        spread_joint: the preshape joint (name without the ``{side}_hand_`` prefix); None for a
+            hand without one (the parallel gripper): its preshapes then all have ``spread_rad`` 0.
         closing: per finger, the actuated joints it closes with.
         preshapes: name -> :class:`Preshape`.
         default_preshape: the preshape the driver starts in.
     """
     name: str
     fingers: tuple[str, ...]
-    spread_joint: str
+    spread_joint: str | None
     closing: dict[str, tuple[ClosingJoint, ...]]
     preshapes: dict[str, Preshape]
     default_preshape: str = "cylindrical"
@@ -114,15 +121,47 @@ SDH2 = HandKind(
     },
 )
 
-KINDS = {k.name: k for k in (BARRETT, SDH2)}
+# Parallel-jaw gripper (models/parallel_gripper.xml): closure 0..1 = each finger's face from 0.04 m
+# off the centre (open, 80 mm between the faces) to the centre (closed).  Two opposed fingers make
+# only the pinch: cylindrical, spherical and hook need fingers wrapping around an object and do not
+# exist on it; the driver refuses them, naming the one valid preshape.
+PARALLEL = HandKind(
+    name="parallel",
+    fingers=("f1", "f2"),
+    spread_joint=None,
+    closing={f: (ClosingJoint(f"{f}_slide", 0.04, 0.0),) for f in ("f1", "f2")},
+    preshapes={"pinch": Preshape("pinch", 0.0, ("f1", "f2"))},
+    default_preshape="pinch",
+)
+
+KINDS = {k.name: k for k in (BARRETT, SDH2, PARALLEL)}
 PRESHAPES = ("cylindrical", "spherical", "hook", "pinch")
 
 
-def kind_for_side(side: str) -> HandKind:
-    """The hand kind on an arm side; raises ValueError for an unknown side."""
-    if side not in KIND_OF_SIDE:
-        raise ValueError(f"side {side!r} is not one of {sorted(KIND_OF_SIDE)}")
-    return KINDS[KIND_OF_SIDE[side]]
+@functools.cache
+def kinds_of_cell(cell: str) -> dict[str, str]:
+    """Side -> hand kind name of a cell model, from its custom texts ``{side}_hand`` (:data:`KIND_OF_FILE`).
+
+    Raises:
+        ValueError: a hand file of no known kind.
+    """
+    from common.cell import hand_files  # late: builds the cell spec
+
+    out = {}
+    for side, file in hand_files(cell).items():
+        if file not in KIND_OF_FILE:
+            raise ValueError(f"cell {cell!r} side {side!r}: hand file {file!r} is of no known kind "
+                             f"({sorted(KIND_OF_FILE)})")
+        out[side] = KIND_OF_FILE[file]
+    return out
+
+
+def kind_for_side(side: str, cell: str = "torso") -> HandKind:
+    """The hand kind on an arm side of a cell model; raises ValueError for an unknown side."""
+    of_side = KIND_OF_SIDE if cell == "torso" else kinds_of_cell(cell)
+    if side not in of_side:
+        raise ValueError(f"side {side!r} is not one of {sorted(of_side)}")
+    return KINDS[of_side[side]]
 
 
 # ------------------------------------------------------------------ binding to a model
@@ -155,7 +194,7 @@ class HandLayout:
         act_effort: (n_act,) default effort limit (the actuator's forcerange), N m.
         act_kp: (n_act,) position gain of each actuator, N m / rad.
         act_kv: (n_act,) velocity gain of each actuator, N m s / rad.
-        spread_act: index of the spread actuator in ``act_names``.
+        spread_act: index of the spread actuator in ``act_names``; None for a hand without one.
         finger_acts: per finger, indices of its closing actuators.
         finger_open: per finger, (k,) open positions of its closing joints, rad.
         finger_closed: per finger, (k,) closed positions, rad.
@@ -172,7 +211,7 @@ class HandLayout:
     act_effort: np.ndarray
     act_kp: np.ndarray
     act_kv: np.ndarray
-    spread_act: int
+    spread_act: int | None
     finger_acts: dict[str, tuple[int, ...]]
     finger_open: dict[str, np.ndarray]
     finger_closed: dict[str, np.ndarray]
@@ -192,15 +231,22 @@ class HandLayout:
         return float(np.max(self.act_kv[acts] / kp))
 
 
-def bind(model: mujoco.MjModel, side: str) -> HandLayout:
-    """Bind the hand kind of ``side`` to ``model`` through :func:`common.cell.hand_device`.
+def bind(model: mujoco.MjModel, side: str, expect: str | None = None) -> HandLayout:
+    """Bind the hand kind of ``side`` in ``model`` through :func:`common.cell.hand_device`.
+
+    Args:
+        model: the cell.
+        side: the arm side.
+        expect: the kind the caller expects; None = the torso's :data:`KIND_OF_SIDE` for its
+            sides, else whatever kind the model's hand is.
 
     Raises:
-        ValueError: the model's hand is not this side's kind, or a joint, actuator or
+        ValueError: the model's hand is not the expected kind, or a joint, actuator or
             site the kind needs is missing (the text names it).
     """
-    kind = kind_for_side(side)
     dev = hand_device(model, side)
+    expect = expect if expect is not None else KIND_OF_SIDE.get(side, dev.kind)
+    kind = KINDS[expect]
     if dev.kind != kind.name:
         raise ValueError(f"hand {side}: the model's hand is a {dev.kind}, the driver expects a {kind.name}")
     prefix = f"{side}_hand_"
@@ -225,7 +271,7 @@ def bind(model: mujoco.MjModel, side: str) -> HandLayout:
         side=side, kind=kind, act_names=dev.actuator_names, act_joints=dev.actuator_joints,
         act_range=act_range, act_effort=np.asarray(dev.effort_limit, dtype=float),
         act_kp=np.asarray(dev.kp, dtype=float), act_kv=np.asarray(dev.kv, dtype=float),
-        spread_act=act_of(kind.spread_joint),
+        spread_act=act_of(kind.spread_joint) if kind.spread_joint is not None else None,
         finger_acts=finger_acts, finger_open=finger_open, finger_closed=finger_closed,
         joint_names=dev.joint_names, joint_qpos=dev.qpos_adr, hand_site=dev.hand_site,
         pads={f: Pad(f, tuple(dev.pad(f).shape), tuple(dev.pad(f).site_ids)) for f in kind.fingers},

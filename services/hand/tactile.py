@@ -50,8 +50,14 @@ class TactileKinematics:
         return self._to_hand(self.data.site_xpos[ids])
 
     def pad_lever(self, finger: str, act: int) -> float:
-        """Distance (m) from the axis of actuated joint ``act`` to the centre of ``finger``'s pad."""
+        """Distance (m) from the axis of actuated joint ``act`` to the centre of ``finger``'s pad.
+
+        A prismatic joint's force reaches the pad unchanged: its lever is 1 (the effort is in N,
+        not N m), so that ``effort = lever * force`` holds for both joint types.
+        """
         jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, self.layout.act_joints[act])
+        if self.model.jnt_type[jid] == mujoco.mjtJoint.mjJNT_SLIDE:
+            return 1.0
         anchor, axis = self.data.xanchor[jid], self.data.xaxis[jid]
         centre = self.data.site_xpos[list(self.layout.pads[finger].site_ids)].mean(axis=0)
         r = centre - anchor

@@ -36,7 +36,7 @@ from common.messages import (
 )
 
 ARM_DOF = 7
-SIDES = ("right", "left")
+SIDES = ("right", "left", "arm")  # every side a cell may have (common.cell.KNOWN_SIDES)
 DEFAULT_PERIOD_NS = 2_000_000
 #: Hardware safety of the sim: an arm whose last command is older than this (sim time) stops.
 WATCHDOG_NS = 50_000_000

@@ -469,6 +469,8 @@ class Slide(ServoPrimitive):
     name = "slide"
     implementation = "slide_force_band"
     Params = SlideParams
+    #: the parallel gripper has no hook: its slide (same law, pinch closed) is primitives/gripper.py's
+    hand_kinds = ("barrett", "sdh2")
     events = BASE_EVENTS
     requires = ("arm_velocity", "wrist_ft", "hand_preshape")
 

@@ -54,6 +54,7 @@ from services.executor.primitive import (
     ParamError,
     Primitive,
     Tick,
+    cell_model,
     param,
 )
 
@@ -420,9 +421,9 @@ class Transport(Primitive):
         def work():
             try:
                 if self._planner is None:
-                    self._planner = JointPlanner(ArmKinematics.from_cell(self.embodiment.side),
-                                                 self.obstacles, p.planner_clearance_m, p.planning_time_s,
-                                                 p.seed, cancel=self._cancel)
+                    kin = ArmKinematics.from_cell(self.embodiment.side, cell_model(self.embodiment))
+                    self._planner = JointPlanner(kin, self.obstacles, p.planner_clearance_m,
+                                                 p.planning_time_s, p.seed, cancel=self._cancel)
                 self._plan_result = self._planner.plan(q, leg.pos, leg.rot)
             except PlanningError as e:
                 self._plan_result = e
@@ -455,7 +456,7 @@ class Transport(Primitive):
         if not self.constrained:
             return {}
         kin = self._planner.kin if self._planner is not None \
-            else ArmKinematics.from_cell(self.embodiment.side)
+            else ArmKinematics.from_cell(self.embodiment.side, cell_model(self.embodiment))
         w_vel, w_acc = joint_bounds_for_cartesian_limits(kin, [tick.arm.q, *waypoints], self.vel_limits,
                                                          self.acc_limits)
         self.measurements["plan_joint_speed_rad_s"] = w_vel if math.isfinite(w_vel) else -1.0

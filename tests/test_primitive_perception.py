@@ -1,0 +1,123 @@
+"""The perceptual primitives against the real simulated cell, with perception a scripted neighbour.
+
+The port (``Embodiment.queries``) is faked: it answers each question with the next scripted reply, after
+a number of ticks, so the tests see the primitive hold the arm still while it waits, and turn the
+object-centred answer into this hand's approach pose.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from common import keys
+from common.geometry import down_rotation, quat_to_rot, rot_to_quat
+from common.messages import CapReply, DetectReply, ObjectCluster
+from services.executor.harness import InProcessCell
+from services.executor.primitive import ParamError, Registry
+from services.executor.primitives.perception import FINGERTIP_M, DetectCap, DetectObjects
+
+HELD_STILL_M = 1e-3  # the hand moves less than this while the primitive waits for the answer
+POSE_TOL = 1e-9
+
+
+class ScriptedPort:
+    """Answers every ``ask`` with ``reply`` (or raises ``error``) once ``delay_ticks`` polls have passed."""
+
+    def __init__(self, reply=None, error: Exception | None = None):
+        self.reply, self.error = reply, error
+        self.asked: list[tuple[str, object]] = []
+
+    def ask(self, key, request, reply_cls, timeout_s):
+        self.asked.append((key, request))
+        f: concurrent.futures.Future = concurrent.futures.Future()
+        if self.error is not None:
+            f.set_exception(self.error)
+        else:
+            assert isinstance(self.reply, reply_cls)
+            f.set_result(self.reply)
+        return f
+
+
+def cluster(x: float, y: float, top: float, yaw: float = 0.0, n: int = 500) -> ObjectCluster:
+    rot = down_rotation(yaw)
+    approach = (x, y, top, *rot_to_quat(rot).tolist())
+    turned = (x, y, top, *rot_to_quat(down_rotation(yaw + math.pi / 2)).tolist())
+    return ObjectCluster(centroid=(x, y, top - 0.03), axes=tuple(np.eye(3).ravel().tolist()),
+                         extent=(0.06, 0.04, 0.06), top_z=top, n_points=n, approaches=(approach, turned))
+
+
+def run(cls, values: dict, port, side: str = "right"):
+    cell = InProcessCell("empty")
+    emb = dataclasses.replace(cell.embodiment(side), queries=port)
+    reg = Registry()
+    reg.register(cls)
+    prim = reg.create(cls.name, values, emb)
+    start = np.array(cell.tick_of(side).arm.ee_pose[:3])
+    result = cell.run(side, prim, max_s=2.0)
+    moved = float(np.linalg.norm(np.array(cell.tick_of(side).arm.ee_pose[:3]) - start))
+    return result, moved, cell
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_found_gives_this_hands_approach_over_the_nearest_object(side):
+    sign = -1.0 if side == "right" else 1.0  # the hand's own half of the table
+    near, far = cluster(0.45, 0.1 * sign, 0.82), cluster(0.7, -0.4 * sign, 0.9, n=900)
+    port = ScriptedPort(DetectReply(stamp_ns=1, clusters=(far, near), n_points=3000))
+    result, moved, cell = run(DetectObjects, {"clearance_m": 0.02}, port, side)
+    out = result.outcome
+    assert out.event == "found", out.message
+    assert moved < HELD_STILL_M
+    key, request = port.asked[0]
+    assert key == keys.perception_detect("inprocess")
+    assert request.bounds_min[2] < 0.75 < request.bounds_max[2]  # the table top is in the default region
+    hand = np.array(out.outputs["approach"])
+    kind = cell.embodiment(side).hand_kind
+    assert np.allclose(hand[:3], [*near.centroid[:2], 0.82 + FINGERTIP_M[kind] + 0.02], atol=POSE_TOL)
+    assert quat_to_rot(hand[3:])[2, 2] == pytest.approx(-1.0)  # pointing down
+    above = np.array(out.outputs["approach_waypoints"][0])
+    assert np.allclose(above[:3] - hand[:3], [0, 0, 0.08]) and out.outputs["count"] == 2
+    largest = run(DetectObjects, {"pick": "largest"}, port, side)[0].outcome
+    assert np.allclose(largest.outputs["centroid"], far.centroid)
+
+
+def test_none_left_error_and_no_answer_are_told_apart():
+    empty = run(DetectObjects, {}, ScriptedPort(DetectReply(stamp_ns=1, clusters=(), n_points=12)))[0].outcome
+    assert empty.event == "none_left" and "12 points" in empty.message
+    small = ScriptedPort(DetectReply(stamp_ns=1, clusters=(cluster(0.5, 0, 0.8, n=5),)))
+    assert run(DetectObjects, {"min_points": 30}, small)[0].outcome.event == "none_left"
+    err = run(DetectObjects, {}, ScriptedPort(DetectReply(stamp_ns=1, error="no depth image")))[0].outcome
+    assert err.event == "failure" and "perception: no depth image" in err.message
+    lost = run(DetectObjects, {}, ScriptedPort(error=TimeoutError("query x: no reply")))[0].outcome
+    assert lost.event == "failure" and "perception did not answer: query x: no reply" in lost.message
+    alone = run(DetectObjects, {}, None)[0].outcome  # no port at all: the harness has no bus
+    assert alone.event == "failure" and "no bus" in alone.message
+
+
+def test_bad_parameters_are_named():
+    cell = InProcessCell("empty")
+    reg = Registry()
+    reg.register(DetectObjects)
+    with pytest.raises(ParamError, match=r"bounds_min .* is above bounds_max"):
+        reg.create("detect_objects", {"bounds_min": [0, 0, 1], "bounds_max": [1, 1, 0.5]},
+                   cell.embodiment("right"))
+    with pytest.raises(ParamError, match="pick = 'closest'"):
+        reg.create("detect_objects", {"pick": "closest"}, cell.embodiment("right"))
+    with pytest.raises(ParamError, match="bounds_max"):
+        reg.create("detect_objects", {"bounds_max": [1, float("nan"), 1]}, cell.embodiment("right"))
+
+
+def test_detect_cap_puts_the_pinching_fingers_around_the_cap():
+    centre = (0.5, 0.1, 1.05)
+    port = ScriptedPort(CapReply(stamp_ns=1, found=True, centre=centre))
+    out = run(DetectCap, {"near": [0.5, 0.1, 1.1], "yaw_rad": 2.0}, port)[0].outcome
+    assert out.event == "found", out.message
+    hand = np.array(out.outputs["approach"])
+    assert np.allclose(hand[:3], [0.5, 0.1, 1.05 + 0.125], atol=POSE_TOL)  # Barrett: fingers centred at x=y=0
+    assert np.allclose(quat_to_rot(hand[3:]), down_rotation(2.0), atol=1e-9)
+    missing = run(DetectCap, {}, ScriptedPort(CapReply(stamp_ns=1, found=False)))[0].outcome
+    assert missing.event == "not_found"
