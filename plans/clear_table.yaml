@@ -4,8 +4,8 @@ description: >-
   Put every object on the table into a box (Fig. 3.1c): detect the objects on the table, pick one and
   place it in the box, and detect again, until none is left.
 inputs:
-  table_min: {type: position, default: [0.25, -0.55, 0.74], doc: "lower corner of the table region (m)"}
-  table_max: {type: position, default: [0.75, 0.55, 1.05], doc: "upper corner: the table top and 30 cm over it"}
+  table_min: {type: position, default: [0.25, -0.28, 0.74], doc: "lower corner of the table region, clear of the hands at home (m)"}
+  table_max: {type: position, default: [0.75, 0.28, 1.05], doc: "upper corner: the table top and 30 cm over it"}
   box_approach: {type: pose, doc: "hand pose above the box's inside, a held object clear of its walls"}
   pick: {type: string, default: nearest, doc: "which object first: nearest | random | largest | highest"}
 outcomes: [success, failure]

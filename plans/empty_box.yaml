@@ -15,7 +15,9 @@ nodes:
   - id: look
     primitive: detect_objects
     max_visits: 16  # five objects, and room for failed attempts; then the plan fails
-    params: {bounds_min: $inputs.box_min, bounds_max: $inputs.box_max, pick: $inputs.pick, seed: $inputs.seed}
+    # the waypoint 20 cm over the approach keeps the fingertips above the walls on the way in and out
+    params: {bounds_min: $inputs.box_min, bounds_max: $inputs.box_max, pick: $inputs.pick, seed: $inputs.seed,
+             above_m: 0.2}
     on: {found: take_out, none_left: success, max_visits: failure, default: failure}
   - id: take_out
     task: pick_and_place
@@ -24,4 +26,13 @@ nodes:
       approach_waypoints: $nodes.look.outputs.approach_waypoints
       carry_waypoints: $nodes.look.outputs.carry_waypoints
       place_approach: $inputs.place_approach
-    on: {success: look, failure: look}  # a failed attempt moved things: look again
+    on: {success: look, failure: back_off}
+  # a failed attempt leaves the hand down in the box, where perception would see it: out, then look again
+  - id: back_off
+    primitive: explore  # a guarded move straight up
+    params: {direction: [0, 0, 1], velocity_m_s: 0.05, max_distance_m: 0.25, tactile_threshold_n: 50.0}
+    on: {no_contact: out_of_view, default: out_of_view}
+  - id: out_of_view
+    primitive: transport
+    params: {target: $inputs.place_approach}
+    on: {success: look, default: failure}

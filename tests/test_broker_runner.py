@@ -281,9 +281,13 @@ def test_empty_box_repeats_its_pick_and_place_until_none_is_left():
     # each pick goes to the object the latest look found, and the failed one is looked at again
     to_objects = [p["target"][0] for name, p in ex.calls if name == "transport" and p["target"] != B]
     assert to_objects == [0.40, 0.45, 0.45, 0.50]
-    assert [p["waypoints"] for name, p in ex.calls if name == "transport" and p["target"] == B][0] == [
-        [0.40, 0.0, 1.08, 0.0, 1.0, 0.0, 0.0]
-    ]
+    carries = [p for name, p in ex.calls if name == "transport" and p["target"] == B and "waypoints" in p]
+    assert carries[0]["waypoints"] == [[0.40, 0.0, 1.08, 0.0, 1.0, 0.0, 0.0]]
+    # the failed pick: the hand backs off straight up and out of the camera's view, then looks again
+    names = [name for name, _ in ex.calls]
+    failed = names.index("grasp", names.index("grasp") + 1)
+    assert names[failed + 1:failed + 4] == ["explore", "transport", "detect_objects"]
+    assert ex.calls[failed + 1][1]["direction"] == [0, 0, 1] and ex.calls[failed + 2][1] == {"target": B}
     assert [e.name for e in events if e.kind == "outcome"][-1] == "success"
 
 

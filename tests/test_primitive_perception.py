@@ -52,7 +52,11 @@ def cluster(x: float, y: float, top: float, yaw: float = 0.0, n: int = 500) -> O
 
 
 def run(cls, values: dict, port, side: str = "right"):
-    cell = InProcessCell("empty")
+    return run_in(InProcessCell("empty"), cls, values, port, side)
+
+
+def run_in(cell: InProcessCell, cls, values: dict, port, side: str = "right"):
+    """Run one primitive of ``cls`` on ``cell``'s ``side``; (run, hand travel m, cell)."""
     emb = dataclasses.replace(cell.embodiment(side), queries=port)
     reg = Registry()
     reg.register(cls)
@@ -121,3 +125,27 @@ def test_detect_cap_puts_the_pinching_fingers_around_the_cap():
     assert np.allclose(quat_to_rot(hand[3:]), down_rotation(2.0), atol=1e-9)
     missing = run(DetectCap, {}, ScriptedPort(CapReply(stamp_ns=1, found=False)))[0].outcome
     assert missing.event == "not_found"
+
+
+APPROACH_TOL_M = 0.01  # the approach's x, y over the object's footprint centre, and its height
+
+
+def test_detect_objects_with_the_real_pipeline_approaches_an_object_on_the_table():
+    """In process: the harness's own head camera rendered, the perception service's pipeline, this primitive;
+    the test (only) reads the truth to judge the approach."""
+    from services.perception.local import LocalPerception
+
+    cell = InProcessCell("grasp_cylinder")
+    port = LocalPerception(cell.world)
+    try:
+        result, moved, _ = run_in(cell, DetectObjects, {"clearance_m": 0.015}, port)
+    finally:
+        port.close()
+    out = result.outcome
+    assert out.event == "found", out.message
+    assert out.outputs["count"] == 1 and moved < HELD_STILL_M
+    obj = cell.world.truth().objects[0]
+    hand = np.array(out.outputs["approach"])
+    assert np.linalg.norm(hand[:2] - np.array(obj.pose[:2])) < APPROACH_TOL_M
+    top = obj.pose[2] + 0.12  # the cylinder is 12 cm tall, its pose at its base
+    assert abs(hand[2] - (top + FINGERTIP_M["barrett"] + 0.015)) < APPROACH_TOL_M

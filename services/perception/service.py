@@ -67,10 +67,9 @@ class Perception:
         self.cell = cell
         self.bus = Bus(session)
         self.camera_timeout_s = camera_timeout_s
-        self._snapshot = snapshot or self._query_camera
+        self.looker = Looker(snapshot or self._query_camera)
         self.requests: queue.Queue = queue.Queue(maxsize=QUEUE_SIZE)
         self.answered = 0
-        self.snapshot_s = 0.0  # wall time of the last query's snapshot, s (for the log)
         self.decls = [
             session.declare_queryable(keys.perception_detect(cell), self._enqueue("detect")),
             session.declare_queryable(keys.perception_cap(cell), self._enqueue("cap")),
@@ -84,6 +83,10 @@ class Perception:
                 cls = DetectReply if kind == "detect" else CapReply
                 reply(query, _error_reply(cls, f"{kind}: {QUEUE_SIZE} queries already wait; try again"))
         return cb
+
+    def _query_camera(self, camera: str) -> CameraSnapshot:
+        return self.bus.query(keys.camera_snapshot(self.cell, camera), CameraRequest(rgb=True, depth=True),
+                              CameraSnapshot, timeout_s=self.camera_timeout_s)
 
     def close(self) -> None:
         for d in self.decls:
@@ -106,7 +109,8 @@ class Perception:
 
     def answer(self, kind: str, query: zenoh.Query) -> None:
         """Decode, run and reply to one query (never raises for a bad request)."""
-        req_cls, handler = (DetectRequest, self.detect) if kind == "detect" else (CapRequest, self.cap)
+        looker = self.looker
+        req_cls, handler = (DetectRequest, looker.detect) if kind == "detect" else (CapRequest, looker.cap)
         reply_cls = DetectReply if kind == "detect" else CapReply
         try:
             if query.payload is None:
@@ -116,7 +120,7 @@ class Perception:
             reply(query, _error_reply(reply_cls, f"{kind}: malformed {req_cls.__name__}: {e}"))
             return
         t0 = time.perf_counter()
-        self.snapshot_s = 0.0
+        self.looker.snapshot_s = 0.0
         try:
             out, image = handler(msg)
         except Exception as e:  # noqa: BLE001 -- one bad request must not stop the service
@@ -128,14 +132,19 @@ class Perception:
         if image is not None:  # drawn after the reply: the client does not wait for the picture
             self.bus.put(keys.perception_annotated(self.cell), image())
         log.info("%s: %s, replied in %.0f ms (snapshot %.0f ms), image after %.0f ms", kind,
-                 out.error or _summary(out), 1e3 * replied, 1e3 * self.snapshot_s,
+                 out.error or _summary(out), 1e3 * replied, 1e3 * self.looker.snapshot_s,
                  1e3 * (time.perf_counter() - t0))
 
-    # -------------------------------------------------------------- handlers
+class Looker:
+    """The handlers of the perception queries, with no bus: a request in, a reply (and its picture) out.
 
-    def _query_camera(self, camera: str) -> CameraSnapshot:
-        return self.bus.query(keys.camera_snapshot(self.cell, camera), CameraRequest(rgb=True, depth=True),
-                              CameraSnapshot, timeout_s=self.camera_timeout_s)
+    Args:
+        snapshot: camera name -> one RGB-D snapshot (the sim's over the bus, or an in-process camera).
+    """
+
+    def __init__(self, snapshot: Snapshotter):
+        self._snapshot = snapshot
+        self.snapshot_s = 0.0  # wall time of the last query's snapshot, s (for the log)
 
     def _take_snapshot(self, camera: str) -> CameraSnapshot:
         if not isinstance(camera, str) or not _CAMERA_RE.match(camera):
@@ -186,6 +195,7 @@ class Perception:
         caption = f"cap at {np.round(centre, 3).tolist()} ({len(cap_pts)} points)"
         return out, partial(annotate, snap, caption=caption, approaches=[(centre, approach)],
                             highlight=cap_pts)
+
 
 
 def _error_reply(cls: type, text: str):

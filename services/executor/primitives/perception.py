@@ -34,9 +34,10 @@ FINGERTIP_M = {"barrett": 0.144, "sdh2": 0.175, "parallel": 0.054}
 CAP_GRASP_HEIGHT_M = {"barrett": 0.125, "sdh2": 0.167}
 #: The middle of the grasping (pinch) fingers, (x, y) in the hand frame, m (unscrew.FINGERS_CENTRE).
 CAP_FINGERS_CENTRE_M = {"barrett": (0.0, 0.0), "sdh2": (0.019, 0.0)}
-#: Default detection region: the table top over both arms' reach, up to 30 cm above it (base frame, m).
-TABLE_BOUNDS_MIN = (0.25, -0.55, 0.74)
-TABLE_BOUNDS_MAX = (0.75, 0.55, 1.05)
+#: Default detection region: the table top between the hands at home (y = +-0.35 m, the fingers hanging into
+#: view down to z ~ 0.83 m: perception has no self-filter yet), up to 30 cm above it (base frame, m).
+TABLE_BOUNDS_MIN = (0.25, -0.28, 0.74)
+TABLE_BOUNDS_MAX = (0.75, 0.28, 1.05)
 PICKS = ("nearest", "random", "largest", "highest")
 
 

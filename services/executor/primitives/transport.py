@@ -147,7 +147,8 @@ class TransportParams:
     max_plans: int = param(3, lo=1, hi=20, doc="plans per leg before failure")
     seed: int = param(0, lo=0, hi=2**31 - 1, doc="seed of the planner's sampling")
     tare: bool = param(True, doc="re-zero the wrist at the start: a held object's weight and the grip's "
-                                 "reaction are no collision; FORCE_THRESHOLD then counts new contacts only")
+                                 "reaction are no collision, nor is their going away (a lift-off); "
+                                 "FORCE_THRESHOLD then counts what new contacts add")
 
     def validate(self) -> None:
         _check_pose("target", self.target)
@@ -229,6 +230,8 @@ class Transport(Primitive):
         self._error = self._check_fixed_axes(tick)
         if self._error is None:
             self._start_leg(tick)
+        # the load the tare takes away (a held object's weight, a grip still pressing it on the table)
+        self._load0 = np.array(tick.arm.wrench[:3], dtype=float) if p.tare else np.zeros(3)
         return dataclasses.replace(STOP, tare=p.tare)
 
     # ------------------------------------------------------------ helpers
@@ -280,6 +283,18 @@ class Transport(Primitive):
         else:
             self.phase = "online"
 
+    def _contact_force(self, tick: Tick) -> float:
+        """What a collision adds to the wrist force, N: the growth of the load's norm over the start's.
+
+        After the tare the wrench reads the change since the start; a new contact makes the load larger,
+        but a load that goes away (an object lifted off the table: the grip no longer presses it down,
+        the table no longer holds its weight) changes the wrench as much while making it smaller, and is
+        no collision.  A contact pushing against a load the hand already had is seen once it has undone
+        that load and added the threshold.
+        """
+        load = np.asarray(tick.arm.wrench[:3], dtype=float) + self._load0
+        return float(np.linalg.norm(load) - np.linalg.norm(self._load0))
+
     # ------------------------------------------------------------ the tick
 
     def update(self, tick: Tick) -> Commands | Outcome:
@@ -288,12 +303,13 @@ class Transport(Primitive):
         bad = _non_finite(tick)
         if bad:
             return Outcome(BaseEvent.FAILURE.value, f"transport: ArmState.{bad} is not finite: arm stopped")
-        force = float(np.linalg.norm(tick.arm.wrench[:3]))
+        force = self._contact_force(tick)
         self.measurements["force_n"] = force
         if force >= self.params.force_threshold_n:  # Eq. 3.3, second case
             limit = self.params.force_threshold_n
             return Outcome(COLLISION, f"transport: ||F|| = {force:.3g} N >= {limit} N",
-                           measurements={"force_n": force, "leg": float(self.leg)},
+                           measurements={"force_n": force, "leg": float(self.leg),
+                                         "wrench_change_n": float(np.linalg.norm(tick.arm.wrench[:3]))},
                            outputs={"contact_pose": tick.arm.ee_pose, "wrench": tick.arm.wrench})
         if self.phase == "planning":
             return self._planning_tick(tick)
