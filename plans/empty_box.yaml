@@ -7,6 +7,7 @@ inputs:
   box_min: {type: position, doc: "lower corner of the box's inside (base frame, m): its floor"}
   box_max: {type: position, doc: "upper corner: the walls' top, and a little over it"}
   place_approach: {type: pose, doc: "hand pose above where the objects go, clear of the box"}
+  walls: {type: list, default: [], doc: "the box's walls as transport obstacles ({type: box, center, half_size})"}
   pick: {type: string, default: random, doc: "which object first: random | nearest | largest | highest"}
   seed: {type: integer, default: 0, doc: "seed of a random pick"}
 outcomes: [success, failure]
@@ -26,6 +27,7 @@ nodes:
       approach_waypoints: $nodes.look.outputs.approach_waypoints
       carry_waypoints: $nodes.look.outputs.carry_waypoints
       place_approach: $inputs.place_approach
+      obstacles: $inputs.walls
     on: {success: look, failure: back_off}
   # a failed attempt leaves the hand down in the box, where perception would see it: out, then look again
   - id: back_off
@@ -34,5 +36,5 @@ nodes:
     on: {no_contact: out_of_view, default: out_of_view}
   - id: out_of_view
     primitive: transport
-    params: {target: $inputs.place_approach}
+    params: {target: $inputs.place_approach, obstacles: $inputs.walls}
     on: {success: look, default: failure}

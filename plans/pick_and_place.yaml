@@ -6,12 +6,13 @@ inputs:
   place_approach: {type: pose, doc: "hand pose above the place, the object clear of the table"}
   approach_waypoints: {type: list, default: [], doc: "hand poses to pass on the way to the object, e.g. one above it"}
   carry_waypoints: {type: list, default: [], doc: "hand poses to pass on the way to the place, e.g. one above the object"}
+  obstacles: {type: list, default: [], doc: "known obstacles both transports keep clear of (transport's OBSTACLES)"}
 outcomes: [success, failure]
 start: to_object
 nodes:
   - id: to_object
     primitive: transport
-    params: {target: $inputs.object_approach, waypoints: $inputs.approach_waypoints}
+    params: {target: $inputs.object_approach, waypoints: $inputs.approach_waypoints, obstacles: $inputs.obstacles}
     on: {success: grasp, collision: failure, default: failure}
   - id: grasp
     primitive: grasp
@@ -19,7 +20,7 @@ nodes:
     on: {success: carry, no_contact: failure, default: failure}
   - id: carry
     primitive: transport
-    params: {target: $inputs.place_approach, waypoints: $inputs.carry_waypoints}
+    params: {target: $inputs.place_approach, waypoints: $inputs.carry_waypoints, obstacles: $inputs.obstacles}
     on: {success: put_down, collision: failure, default: failure}
   - id: put_down
     primitive: place

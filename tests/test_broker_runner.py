@@ -51,9 +51,9 @@ def test_pick_and_place_runs_its_nodes_in_order_with_the_inputs_bound():
     ex = ScriptedExecutor()
     assert run.run(ex) == "success"
     assert [c[0] for c in ex.calls] == ["transport", "grasp", "transport", "place", "release"]
-    assert ex.calls[0][1] == {"target": A, "waypoints": []}
+    assert ex.calls[0][1] == {"target": A, "waypoints": [], "obstacles": []}
     assert ex.calls[1][1] == {"approach": A, "pregrasp_size": 1.0}
-    assert ex.calls[2][1] == {"target": B, "waypoints": []}  # the input's default
+    assert ex.calls[2][1] == {"target": B, "waypoints": [], "obstacles": []}  # the inputs' defaults
     entered = [e.name for e in events if e.kind == "entered"]
     assert entered == ["to_object", "grasp", "carry", "put_down", "let_go"]
     assert events[-1].kind == "outcome" and events[-1].name == "success"
@@ -287,7 +287,7 @@ def test_empty_box_repeats_its_pick_and_place_until_none_is_left():
     names = [name for name, _ in ex.calls]
     failed = names.index("grasp", names.index("grasp") + 1)
     assert names[failed + 1:failed + 4] == ["explore", "transport", "detect_objects"]
-    assert ex.calls[failed + 1][1]["direction"] == [0, 0, 1] and ex.calls[failed + 2][1] == {"target": B}
+    assert ex.calls[failed + 1][1]["direction"] == [0, 0, 1] and ex.calls[failed + 2][1]["target"] == B
     assert [e.name for e in events if e.kind == "outcome"][-1] == "success"
 
 

@@ -151,7 +151,7 @@ def test_a_plan_is_walked_on_the_executor_and_kept_with_its_history(cell):
     )
     assert out.returncode == 0, out.stdout + out.stderr + broker.log()
     assert [c[0] for c in fake.calls] == ["transport", "grasp", "transport", "place", "release"]
-    assert fake.calls[0][1] == {"target": A, "waypoints": []}  # the inputs, resolved by the broker
+    assert fake.calls[0][1] == {"target": A, "waypoints": [], "obstacles": []}  # resolved by the broker
     plan_id = out.stdout.split()[1]
     status = json.loads(mp(endpoint, "status", plan_id, "--json").stdout)[0]
     assert (status["status"], status["outcome"], status["task"]) == ("done", "success", "pick_and_place")
