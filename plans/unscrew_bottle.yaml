@@ -7,9 +7,10 @@ roles:
   holder: {doc: "grasps and holds the bottle (torso/left, the SDH2)"}
   turner: {doc: "unscrews the cap (torso/right, the Barrett)"}
 inputs:
-  bottle_approach: {type: pose, doc: "holder hand pose beside the bottle, fingers open around it"}
+  bottle_approach: {type: pose, doc: "holder hand pose beside the bottle, its grasp direction (hand z) through the bottle's axis"}
   bottle_waypoints: {type: list, default: [], doc: "holder hand poses on the way to the bottle"}
   vantage: {type: pose, doc: "holder hand pose where the bottle is held up, seen by the camera"}
+  turner_ready: {type: pose, doc: "turner hand pose above where the cap is expected, the fingers clear of the holder's hand, at the yaw of the cap grasp"}
   cap_near: {type: position, doc: "where the cap is expected at the vantage (base frame, m)"}
   cap_yaw: {type: number, default: 2.094, doc: "yaw of the turner's hand x at the cap (rad)"}
   cap_place_approach: {type: pose, doc: "turner hand pose above where the cap goes on the table"}
@@ -24,26 +25,37 @@ nodes:
   - id: hold
     primitive: grasp
     role: holder
-    params: {pregrasp_size: 1.0}
+    # The SDH2 from the side: the pinch (F1 and F3 opposed, across the bottle: two equal forces; in the
+    # cylindrical preshape the two fingers push the free-standing bottle over the single thumb, which
+    # gives way). The pinch is set here, before the hand moves in: the grasp's approach (MAX_DISTANCE,
+    # nothing to touch until the fingers are around the body) brings it from bottle_approach.
+    params: {pregrasp_type: pinch, pregrasp_size: 1.0, max_distance_m: 0.12}
     on: {success: show, default: failure}
   - id: show
     primitive: transport
     role: holder
     params: {target: $inputs.vantage}
+    on: {success: ready, default: failure}
+  - id: ready
+    primitive: transport
+    role: turner
+    # the turner's planner sees the holder at its home, not where it holds the bottle: from its own home
+    # a planned path to the cap sweeps the fingers through the holder's hand; from above it comes down
+    params: {target: $inputs.turner_ready}
     on: {success: find_cap, default: failure}
   - id: find_cap
     primitive: detect_cap
     role: turner
-    params: {near: $inputs.cap_near, yaw_rad: $inputs.cap_yaw}
-    on: {found: to_cap, default: failure}
-  - id: to_cap
-    primitive: transport
-    role: turner
-    params: {target: $nodes.find_cap.outputs.approach, waypoints: $nodes.find_cap.outputs.approach_waypoints}
-    on: {success: turn, default: failure}
+    # radius 4.5 cm: the holder's palm, beside and behind the bottle's top, is higher than the cap and
+    # 7-12 cm from it; within the default 12 cm it would be taken for the bottle's top
+    params: {near: $inputs.cap_near, yaw_rad: $inputs.cap_yaw, radius_m: 0.045}
+    on: {found: turn, default: failure}
   - id: turn
     primitive: unscrew
     role: turner
+    # the unscrew comes down onto the cap itself (its approach vector), in the pinch it sets first: in the
+    # hand's cylindrical preshape, F1 and F2 would come down through the holder's fingers beside the cap
+    params: {approach: $nodes.find_cap.outputs.approach}
     on: {success: cap_away, default: failure}
   - id: cap_away
     primitive: transport
