@@ -149,3 +149,52 @@ def test_detect_objects_with_the_real_pipeline_approaches_an_object_on_the_table
     assert np.linalg.norm(hand[:2] - np.array(obj.pose[:2])) < APPROACH_TOL_M
     top = obj.pose[2] + 0.12  # the cylinder is 12 cm tall, its pose at its base
     assert abs(hand[2] - (top + FINGERTIP_M["barrett"] + 0.015)) < APPROACH_TOL_M
+
+
+# ------------------------------------------------------------------ approach_vector (Sec. 3.4.3)
+
+BOX_MIN, BOX_MAX = (0.4, -0.1, 0.76), (0.6, 0.1, 0.9)
+
+
+def test_random_strategy_draws_top_approaches_inside_the_region_and_retries_differ():
+    from services.executor.primitives.strategies import ApproachVector
+
+    cell = InProcessCell("empty")
+    port = ScriptedPort()  # random asks nothing
+    outs = []
+    for _ in range(3):
+        run_out = run_in(cell, ApproachVector, {"strategy": "random", "bounds_min": BOX_MIN,
+                                                 "bounds_max": BOX_MAX, "seed": 7}, port)[0].outcome
+        assert run_out.event == "found", run_out.message
+        outs.append(run_out.outputs)
+    assert port.asked == []
+    for o in outs:
+        hand = np.array(o["approach"])
+        assert BOX_MIN[0] <= hand[0] <= BOX_MAX[0] and BOX_MIN[1] <= hand[1] <= BOX_MAX[1]
+        assert hand[2] == pytest.approx(BOX_MAX[2] + FINGERTIP_M["barrett"] + 0.015)
+        assert quat_to_rot(hand[3:])[2, 2] == pytest.approx(-1.0)
+        assert o["error_m"] == (0.0, 0.0, 0.0) and o["strategy"] == "random"
+    assert len({o["seed"] for o in outs}) == 3  # later attempts draw anew (the tick's stamp)
+    assert len({tuple(o["approach"]) for o in outs}) == 3
+
+
+def test_vision_strategy_with_the_chapters_error_stays_within_its_ranges():
+    from services.executor.primitives.strategies import ApproachVector
+
+    top = cluster(0.5, 0.0, 0.82)
+    port = ScriptedPort(DetectReply(stamp_ns=1, clusters=(top,)))
+    for error, (dp_max, dr_max) in {"sec_3_4_1": (0.05, math.radians(15)), "sec_3_4_2": (0.015, 0.0)}.items():
+        for seed in range(5):
+            out = run(ApproachVector, {"strategy": "vision", "error": error, "seed": seed}, port)[0].outcome
+            assert out.event == "found", out.message
+            dp, dr = np.array(out.outputs["error_m"]), np.array(out.outputs["error_rad"])
+            assert np.all(np.abs(dp) <= dp_max) and np.all(np.abs(dr) <= dr_max + 1e-12)
+            exact = np.array([0.5, 0.0, 0.82]) - quat_to_rot(out.outputs["approach"][3:])[:, 2] * (
+                FINGERTIP_M["barrett"] + 0.015)
+            assert np.allclose(np.array(out.outputs["approach"][:3]) - dp, exact, atol=1e-9)
+    none = run(ApproachVector, {"strategy": "vision"}, ScriptedPort(DetectReply(stamp_ns=1)))[0].outcome
+    assert none.event == "none_left"
+    with pytest.raises(ParamError, match="strategy = 'exploration'"):
+        reg = Registry()
+        reg.register(ApproachVector)
+        reg.create("approach_vector", {"strategy": "exploration"}, InProcessCell("empty").embodiment("right"))

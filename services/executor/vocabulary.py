@@ -20,7 +20,7 @@ from services.executor.primitive import CommonParams, Embodiment, Primitive, Reg
 from services.hand.hands import kind_for_side
 
 #: Modules of services.executor.primitives that may provide primitives, in registration order.
-MODULES = ("basic", "grasp", "transport", "unscrew", "gripper", "perception")
+MODULES = ("basic", "grasp", "transport", "unscrew", "gripper", "perception", "strategies")
 PACKAGE = "services.executor.primitives"
 DEFAULT_PERIOD_S = 0.002
 
