@@ -15,6 +15,7 @@ A service looks like zenoh-python's ``examples/z_sub.py``::
 from __future__ import annotations
 
 import contextlib
+import queue
 import signal
 import threading
 import time
@@ -120,3 +121,22 @@ def reply(query: zenoh.Query, msg: Any) -> None:
 
 def reply_error(query: zenoh.Query, text: str) -> None:
     query.reply_err(text)
+
+
+def serve_queued(requests: queue.Queue, stop: threading.Event, answer: Callable[[str, zenoh.Query], None],
+                 poll_s: float = 0.2) -> None:
+    """Answer ``(kind, query)`` pairs a queryable's callback queued, in the calling thread, until ``stop``.
+
+    A service whose answers take long (a nested query, a render) queues its queries from the Zenoh callback
+    and answers them here, so Zenoh's callback threads are never blocked; each query is dropped once
+    answered, since a query answered outside its callback ends only when dropped.
+    """
+    while not stop.is_set():
+        try:
+            kind, query = requests.get(timeout=poll_s)
+        except queue.Empty:
+            continue
+        try:
+            answer(kind, query)
+        finally:
+            query.drop()

@@ -51,6 +51,7 @@ class FakeExecutor:
         self.calls: list[tuple[str, dict]] = []
         self.script: dict[str, deque] = {}
         self.cancelled = threading.Event()
+        self.closed = threading.Event()
         self.executions: dict[str, PrimitiveResult | None] = {}  # id -> its result, None while it runs
         voc = vocabulary.build(vocabulary.embodiment_for(self.embodiment))
         self.voc = Vocabulary(
@@ -97,6 +98,8 @@ class FakeExecutor:
         )
         if req.execution_id in self.executions:  # else forgotten: the executor "restarted"
             self.executions[req.execution_id] = result
+        if self.closed.is_set():  # the test ended under a scripted delay: nobody waits for it
+            return
         self.pub.put(codec.encode(result), encoding=codec.encoding(PrimitiveResult))
 
     def _execution(self, query) -> None:
@@ -113,6 +116,8 @@ class FakeExecutor:
         reply(query, CancelReply(ok=True, execution_id="", reason=""))
 
     def close(self) -> None:
+        self.closed.set()
+        self.cancelled.set()  # scripted delays end now
         for d in self.decls:
             d.undeclare()
 

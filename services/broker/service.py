@@ -46,7 +46,7 @@ from common.messages import (
     PlanSubmit,
     PlanSubmitReply,
 )
-from common.service import Bus, reply, reply_error
+from common.service import Bus, reply, reply_error, serve_queued
 from services.broker.bus_executor import BusExecutor, RoleExecutor
 from services.broker.runner import PlanError, PlanEvent, PlanRun
 from services.broker.store import PlanStore
@@ -123,15 +123,7 @@ class Broker:
             "status": (PlanQuery, self.status),
             "cancel": (PlanQuery, self.cancel),
         }
-        while not stop.is_set():
-            try:
-                kind, query = self.requests.get(timeout=0.2)
-            except queue.Empty:
-                continue
-            try:
-                self._answer(kind, query, *handlers[kind])
-            finally:
-                query.drop()  # a query answered outside its callback ends only when dropped
+        serve_queued(self.requests, stop, lambda kind, query: self._answer(kind, query, *handlers[kind]))
 
     def _answer(self, kind: str, query: zenoh.Query, cls: type, handler) -> None:
         try:

@@ -34,7 +34,7 @@ from common.messages import (
     DetectRequest,
     ObjectCluster,
 )
-from common.service import Bus, reply
+from common.service import Bus, reply, serve_queued
 from services.perception import pipeline as P
 
 NAME = "perception"
@@ -97,15 +97,7 @@ class Perception:
 
     def serve(self, stop: threading.Event) -> None:
         """Answer queued queries until ``stop`` is set."""
-        while not stop.is_set():
-            try:
-                kind, query = self.requests.get(timeout=0.2)
-            except queue.Empty:
-                continue
-            try:
-                self.answer(kind, query)
-            finally:
-                query.drop()  # a query answered outside its callback ends only when dropped
+        serve_queued(self.requests, stop, self.answer)
 
     def answer(self, kind: str, query: zenoh.Query) -> None:
         """Decode, run and reply to one query (never raises for a bad request)."""
