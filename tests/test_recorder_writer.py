@@ -222,3 +222,36 @@ def test_snapshot_is_recorded_both_original_and_as_foxglove(tmp_path):
     assert topics[f"{key}/rgb"][0] == foxglove.RAW_IMAGE
     assert topics[f"{key}/calibration"][0] == foxglove.CAMERA_CALIBRATION
     assert all(m.publish_time == snap.stamp_ns for _, m in topics.values())
+
+
+def test_perceptions_annotated_image_is_recorded_as_a_foxglove_image(tmp_path):
+    import cv2
+    import numpy as np
+
+    from common.messages import AnnotatedImage
+
+    pixels = np.zeros((3, 4, 3), np.uint8)
+    pixels[1, 2] = (255, 0, 0)
+    ok, jpeg = cv2.imencode(".jpg", pixels)
+    assert ok
+    key = keys.perception_annotated(CELL)
+    images = [AnnotatedImage(stamp_ns=2_500_000_000, camera="head", width=4, height=3, encoding="jpeg",
+                             data=jpeg.tobytes(), caption="1 cluster"),
+              AnnotatedImage(stamp_ns=2_600_000_000, camera="head", width=4, height=3, encoding="rgb8",
+                             data=pixels.tobytes())]
+    path = tmp_path / "annotated.mcap"
+    rec = McapRecorder(str(path), {})
+    for img in images:
+        put(rec, key, img)
+    rec.close()
+    _, msgs, _ = read_all(path)
+    derived = [(s.name, json.loads(m.data), m.publish_time) for s, c, m in msgs if c.topic == f"{key}/image"]
+    assert [(name, t) for name, _, t in derived] == [(foxglove.COMPRESSED_IMAGE, 2_500_000_000),
+                                                      (foxglove.RAW_IMAGE, 2_600_000_000)]
+    for name, data, _ in derived:
+        jsonschema.validate(data, foxglove.SCHEMAS[name])
+    assert derived[0][1]["format"] == "jpeg" and base64.b64decode(derived[0][1]["data"]) == jpeg.tobytes()
+    assert derived[1][1]["encoding"] == "rgb8" and base64.b64decode(derived[1][1]["data"]) == pixels.tobytes()
+    bad = AnnotatedImage(stamp_ns=1, camera="head", width=4, height=3, encoding="bmp", data=b"x")
+    problem = f"{key}: image encoding 'bmp' is not jpeg, png or rgb8"
+    assert foxglove.from_annotated(key, bad) == ([], [problem])

@@ -6,6 +6,9 @@ A :class:`~common.messages.CameraSnapshot` on key ``K`` is also written as
 * ``K/depth``: ``foxglove.RawImage``, encoding ``32FC1`` (little-endian float32 metres);
 * ``K/calibration``: ``foxglove.CameraCalibration`` (pinhole, no distortion).
 
+An :class:`~common.messages.AnnotatedImage` (what perception saw) on key ``K`` is also written as
+``K/image``: ``foxglove.CompressedImage`` (JPEG or PNG) or ``foxglove.RawImage`` (``rgb8``).
+
 The JSON Schemas below follow Foxglove's schema documentation (field names exactly as
 Foxglove's; ``bytes`` fields are base64 strings marked ``contentEncoding: base64``, the way
 Foxglove's JSON message encoding carries bytes).  These topics are MCAP channel names
@@ -20,11 +23,13 @@ import sys
 from dataclasses import dataclass
 
 RAW_IMAGE = "foxglove.RawImage"
+COMPRESSED_IMAGE = "foxglove.CompressedImage"
 CAMERA_CALIBRATION = "foxglove.CameraCalibration"
 
 RGB_SUFFIX = "rgb"
 DEPTH_SUFFIX = "depth"
 CALIBRATION_SUFFIX = "calibration"
+IMAGE_SUFFIX = "image"
 
 RGB_BYTES_PER_PIXEL = 3
 DEPTH_BYTES_PER_PIXEL = 4  # float32
@@ -93,7 +98,22 @@ CAMERA_CALIBRATION_SCHEMA: dict = {
     "required": ["timestamp", "frame_id", "width", "height", "distortion_model", "D", "K", "R", "P"],
 }
 
-SCHEMAS: dict[str, dict] = {RAW_IMAGE: RAW_IMAGE_SCHEMA, CAMERA_CALIBRATION: CAMERA_CALIBRATION_SCHEMA}
+COMPRESSED_IMAGE_SCHEMA: dict = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": COMPRESSED_IMAGE,
+    "description": "A compressed image",
+    "type": "object",
+    "properties": {
+        "timestamp": {**_TIME, "description": "Timestamp of image"},
+        "frame_id": _FRAME_ID,
+        "data": {"type": "string", "contentEncoding": "base64", "description": "Compressed image data"},
+        "format": {"type": "string", "description": "Image format: jpeg, png, webp or avif"},
+    },
+    "required": ["timestamp", "frame_id", "data", "format"],
+}
+
+SCHEMAS: dict[str, dict] = {RAW_IMAGE: RAW_IMAGE_SCHEMA, CAMERA_CALIBRATION: CAMERA_CALIBRATION_SCHEMA,
+                            COMPRESSED_IMAGE: COMPRESSED_IMAGE_SCHEMA}
 
 
 @dataclass(frozen=True)
@@ -190,6 +210,22 @@ def from_snapshot(key: str, snap) -> tuple[list[Derived], list[str]]:
         out.append(Derived(derived_topic(key, suffix), RAW_IMAGE, _dumps(msg)))
     out.append(Derived(derived_topic(key, CALIBRATION_SUFFIX), CAMERA_CALIBRATION, _dumps(calibration(snap))))
     return out, problems
+
+
+def from_annotated(key: str, img) -> tuple[list[Derived], list[str]]:
+    """The Foxglove image of one :class:`~common.messages.AnnotatedImage`; (messages, problems) as
+    :func:`from_snapshot`."""
+    topic = derived_topic(key, IMAGE_SUFFIX)
+    if img.encoding in ("jpeg", "png"):
+        msg = {"timestamp": timestamp(img.stamp_ns), "frame_id": img.camera, "format": img.encoding,
+               "data": base64.b64encode(img.data).decode("ascii")}
+        return [Derived(topic, COMPRESSED_IMAGE, _dumps(msg))], []
+    if img.encoding == "rgb8":
+        need = img.width * img.height * RGB_BYTES_PER_PIXEL
+        if img.width <= 0 or img.height <= 0 or len(img.data) != need:
+            return [], [f"{key}: rgb8 image of {len(img.data)} bytes, expected {img.width}x{img.height}x3"]
+        return [Derived(topic, RAW_IMAGE, _dumps(_image(img, "rgb8", RGB_BYTES_PER_PIXEL, img.data)))], []
+    return [], [f"{key}: image encoding {img.encoding!r} is not jpeg, png or rgb8"]
 
 
 def _dumps(obj: dict) -> bytes:

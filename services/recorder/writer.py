@@ -27,7 +27,7 @@ from typing import IO
 from mcap.writer import CompressionType, Writer
 
 from common import codec, keys
-from common.messages import CameraSnapshot
+from common.messages import AnnotatedImage, CameraSnapshot
 from services.recorder import foxglove, validate
 
 log = logging.getLogger("recorder")
@@ -300,7 +300,7 @@ class McapRecorder:
 
         The fast check decides most samples; the codec decides the rest (and says what is wrong).
         """
-        if cls is CameraSnapshot:  # decoded in full anyway, for the Foxglove images
+        if cls in (CameraSnapshot, AnnotatedImage):  # decoded in full anyway, for the Foxglove images
             snap = codec.decode(payload, cls)
             return {"stamp_ns": snap.stamp_ns}, snap
         obj = json.loads(payload)
@@ -308,8 +308,9 @@ class McapRecorder:
             codec.decode(payload, cls)  # raises with the reason; returns if the check was a false alarm
         return obj, None
 
-    def _write_foxglove(self, s: Sample, snap: CameraSnapshot, publish: int) -> None:
-        derived, problems = foxglove.from_snapshot(s.key, snap)
+    def _write_foxglove(self, s: Sample, snap: CameraSnapshot | AnnotatedImage, publish: int) -> None:
+        convert = foxglove.from_annotated if isinstance(snap, AnnotatedImage) else foxglove.from_snapshot
+        derived, problems = convert(s.key, snap)
         for text in problems:
             self._warn_once(s.key, "foxglove", f"camera frame not shown as image: {text}")
         for d in derived:
