@@ -7,7 +7,7 @@ roles:
   holder: {doc: "grasps and holds the bottle (torso/left, the SDH2)"}
   turner: {doc: "unscrews the cap (torso/right, the Barrett)"}
 inputs:
-  bottle_approach: {type: pose, doc: "holder hand pose beside the bottle, its grasp direction (hand z) through the bottle's axis"}
+  bottle_approach: {type: pose, doc: "holder hand pose beside the bottle, backed off from it along the grasp direction (hand z, through the bottle's axis): the grasp moves in from there"}
   bottle_waypoints: {type: list, default: [], doc: "holder hand poses on the way to the bottle"}
   vantage: {type: pose, doc: "holder hand pose where the bottle is held up, seen by the camera"}
   turner_ready: {type: pose, doc: "turner hand pose above where the cap is expected, the fingers clear of the holder's hand, at the yaw of the cap grasp"}
@@ -47,8 +47,9 @@ nodes:
     primitive: detect_cap
     role: turner
     # radius 4.5 cm: the holder's palm, beside and behind the bottle's top, is higher than the cap and
-    # 7-12 cm from it; within the default 12 cm it would be taken for the bottle's top
-    params: {near: $inputs.cap_near, yaw_rad: $inputs.cap_yaw, radius_m: 0.045}
+    # 7-12 cm from it; within the default 12 cm it would be taken for the bottle's top. 60 s for the answer:
+    # without OpenGL the sim ray-casts the snapshot, seconds on a busy machine
+    params: {near: $inputs.cap_near, yaw_rad: $inputs.cap_yaw, radius_m: 0.045, query_timeout_s: 60.0}
     on: {found: turn, default: failure}
   - id: turn
     primitive: unscrew
