@@ -174,7 +174,7 @@ def run(session: zenoh.Session, cell: str, side: str, move: GuardedMove, timeout
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("guarded-move",
                        help="move a hand along a direction until the wrist force passes a threshold")
-    p.add_argument("--arm", choices=keys.SIDES, default="right")
+    p.add_argument("--arm", choices=keys.ALL_SIDES, default="right")
     p.add_argument("--direction", default="0,0,-1", help="x,y,z in the base frame (normalised)")
     p.add_argument("--speed", type=float, default=0.005, help="m/s")
     p.add_argument("--force", type=float, default=2.0, help="N, threshold on the wrist force norm")
