@@ -7,6 +7,14 @@ inputs:
   approach_waypoints: {type: list, default: [], doc: "hand poses to pass on the way to the object, e.g. one above it"}
   carry_waypoints: {type: list, default: [], doc: "hand poses to pass on the way to the place, e.g. one above the object"}
   obstacles: {type: list, default: [], doc: "known obstacles both transports keep clear of (transport's OBSTACLES)"}
+  carry_clearance_m: {type: number, default: 0.01,
+                      doc: "the carry's planned path keeps arm and hand this far from obstacles (m; a grasp in a box may
+                            end nearer a wall than the transport's default 1 cm)"}
+  grasp_max_alignments: {type: integer, default: 10,
+                         doc: "the grasp's alignment corrections (1 cm sideways each; in a box they may reach a wall)"}
+  carry_force_threshold_n: {type: number, default: 15.0,
+                            doc: "the carry's collision threshold (N, transport's FORCE_THRESHOLD): an object lifted
+                                  out from among others drags on them"}
 outcomes: [success, failure]
 start: to_object
 nodes:
@@ -16,11 +24,13 @@ nodes:
     on: {success: grasp, collision: failure, default: failure}
   - id: grasp
     primitive: grasp
-    params: {approach: $inputs.object_approach, pregrasp_size: 1.0}  # fully open: it fits every hand
+    params: {approach: $inputs.object_approach, pregrasp_size: 1.0,  # fully open: it fits every hand
+             max_alignments: $inputs.grasp_max_alignments}
     on: {success: carry, no_contact: failure, default: failure}
   - id: carry
     primitive: transport
-    params: {target: $inputs.place_approach, waypoints: $inputs.carry_waypoints, obstacles: $inputs.obstacles}
+    params: {target: $inputs.place_approach, waypoints: $inputs.carry_waypoints, obstacles: $inputs.obstacles,
+             planner_clearance_m: $inputs.carry_clearance_m, force_threshold_n: $inputs.carry_force_threshold_n}
     on: {success: put_down, collision: failure, default: failure}
   - id: put_down
     primitive: place

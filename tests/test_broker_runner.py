@@ -52,8 +52,9 @@ def test_pick_and_place_runs_its_nodes_in_order_with_the_inputs_bound():
     assert run.run(ex) == "success"
     assert [c[0] for c in ex.calls] == ["transport", "grasp", "transport", "place", "release"]
     assert ex.calls[0][1] == {"target": A, "waypoints": [], "obstacles": []}
-    assert ex.calls[1][1] == {"approach": A, "pregrasp_size": 1.0}
-    assert ex.calls[2][1] == {"target": B, "waypoints": [], "obstacles": []}  # the inputs' defaults
+    assert ex.calls[1][1] == {"approach": A, "pregrasp_size": 1.0, "max_alignments": 10}
+    assert ex.calls[2][1] == {"target": B, "waypoints": [], "obstacles": [],  # the inputs' defaults
+                              "planner_clearance_m": 0.01, "force_threshold_n": 15.0}
     entered = [e.name for e in events if e.kind == "entered"]
     assert entered == ["to_object", "grasp", "carry", "put_down", "let_go"]
     assert events[-1].kind == "outcome" and events[-1].name == "success"
@@ -283,11 +284,11 @@ def test_empty_box_repeats_its_pick_and_place_until_none_is_left():
     assert to_objects == [0.40, 0.45, 0.45, 0.50]
     carries = [p for name, p in ex.calls if name == "transport" and p["target"] == B and "waypoints" in p]
     assert carries[0]["waypoints"] == [[0.40, 0.0, 1.08, 0.0, 1.0, 0.0, 0.0]]
-    # the failed pick: the hand backs off straight up and out of the camera's view, then looks again
+    # the failed pick: the hand opens, backs off straight up and out of the camera's view, then looks again
     names = [name for name, _ in ex.calls]
     failed = names.index("grasp", names.index("grasp") + 1)
-    assert names[failed + 1:failed + 4] == ["explore", "transport", "detect_objects"]
-    assert ex.calls[failed + 1][1]["direction"] == [0, 0, 1] and ex.calls[failed + 2][1]["target"] == B
+    assert names[failed + 1:failed + 5] == ["release", "explore", "transport", "detect_objects"]
+    assert ex.calls[failed + 2][1]["direction"] == [0, 0, 1] and ex.calls[failed + 3][1]["target"] == B
     assert [e.name for e in events if e.kind == "outcome"][-1] == "success"
 
 

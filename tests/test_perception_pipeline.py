@@ -254,6 +254,53 @@ def test_top_approach_closes_across_the_narrow_side():
     np.testing.assert_allclose(first @ first.T, np.eye(3), atol=1e-9)
 
 
+#: Synthetic touching objects: the approach lands on the taller one's top within this, m (x, y).
+TOP_PART_TOL_M = 0.005
+
+
+def _block(rng: np.random.Generator, centre, half, n: int = 3000) -> np.ndarray:
+    """Points uniform in an axis-aligned block (centre (3,), half sizes (3,), m)."""
+    return rng.uniform(-1, 1, size=(n, 3)) * half + centre
+
+
+def test_touching_objects_are_approached_over_the_highest_one():
+    # a 6 x 6 x 10 cm can touching a 10 x 8 x 3 cm sponge: one cluster whose footprint centre is between them
+    rng = np.random.default_rng(3)
+    can = _block(rng, [0.5, 0.0, 0.81], [0.03, 0.03, 0.05])
+    sponge = _block(rng, [0.58, 0.0, 0.775], [0.05, 0.04, 0.015])
+    pts = np.vstack([can, sponge])
+    assert P.cluster_labels(pts).max() == 0  # one cluster
+    c = P.describe(pts)
+    assert abs(c.centroid[0] - 0.55) < TOP_PART_TOL_M  # the footprint's centre: off the can
+    assert len(c.approaches) == 2
+    for a in c.approaches:
+        assert np.hypot(a[0] - 0.5, a[1] - 0.0) < TOP_PART_TOL_M and a[2] == pytest.approx(c.top_z)
+    top = P.top_part(pts)
+    assert np.all(top[:, 2] >= c.top_z - P.TOP_PART_DEPTH_M)
+    assert np.all(np.abs(top[:, 0] - 0.5) <= 0.03 + 1e-9)  # the can's points only
+
+
+def test_a_stacked_object_is_approached_and_an_isolated_one_keeps_its_top_centre():
+    rng = np.random.default_rng(4)
+    # a 6 cm cube on the end of a 20 x 6 x 2 cm board: the approach goes over the cube, not the board's middle
+    a = _block(rng, [0.5, 0.0, 0.81], [0.03, 0.03, 0.03])
+    b = _block(rng, [0.57, 0.0, 0.77], [0.1, 0.03, 0.01])
+    c = P.describe(np.vstack([a, b]))
+    assert np.hypot(c.approaches[0][0] - 0.5, c.approaches[0][1]) < TOP_PART_TOL_M
+    # one block alone: its top part is centred, the approach stays at the footprint centre
+    alone = P.describe(a)
+    assert alone.approaches[0][:2] == pytest.approx(alone.centroid[:2], abs=1e-12)
+
+
+def test_an_object_with_a_higher_end_is_approached_at_its_centre():
+    # a toy hammer lying flat: a 12 x 2.5 x 2 cm handle, a 3 x 6 x 3 cm head on its end, 1 cm higher
+    rng = np.random.default_rng(5)
+    handle = _block(rng, [0.5, 0.0, 0.77], [0.06, 0.0125, 0.01])
+    head = _block(rng, [0.575, 0.0, 0.775], [0.015, 0.03, 0.015])
+    c = P.describe(np.vstack([handle, head]))
+    assert c.approaches[0][:2] == pytest.approx(c.centroid[:2], abs=1e-12)  # on the handle, not the head
+
+
 def test_plane_removed_and_two_blobs_clustered():
     rng = np.random.default_rng(2)
     n = 20000

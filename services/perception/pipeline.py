@@ -5,7 +5,9 @@ frame, cut to a known region (pass-through filter), the support plane (table, or
 found by RANSAC and removed, and the points left are clustered by DBSCAN.  Each cluster is described
 (centre, principal axes, extent, top) and given approach vectors by the *simple grasp generator*:
 top approaches at the top centre of the cluster, hand z down, hand x along the cluster's horizontal
-minor axis (the fingers close across its narrow side), and the same turned 90 deg about z.  Sec. 3.4.2:
+minor axis (the fingers close across its narrow side), and the same turned 90 deg about z; when touching
+objects merged into one cluster put that centre over a lower object or between them, over the top of
+the highest of them instead (:func:`grasp_point`).  Sec. 3.4.2:
 the cap of a held bottle is the top part of the cluster near a given point; its centroid is the cap
 centre, approached from the top.
 
@@ -51,6 +53,18 @@ EXTENT_PERCENTILES = (0.0, 100.0)
 CAP_DEPTH_M = 0.015
 #: Fewest points of a cap.
 MIN_CAP_POINTS = 10
+#: The top part of a cluster is its points this far below its highest point, m: the top of the
+#: highest object when touching objects merge into one cluster (Sec. 3.4.3: objects in a box).
+TOP_PART_DEPTH_M = 0.02
+#: Fewest points of a top part.
+MIN_TOP_POINTS = 10
+#: A top part whose footprint centre is farther than this from the cluster's is taken as the top of
+#: one of several merged objects, and the approaches go over it, m (measured on the empty_box scenes:
+#: an isolated object's top part is within 2.2 cm of its footprint centre, a rubber duck's head the
+#: farthest; merged objects' 2.6 cm and more).
+TOP_PART_OFFSET_M = 0.025
+#: The cluster "under" its footprint centre: its points within this of it in x, y, m.
+CENTRE_RADIUS_M = 0.01
 
 
 class PerceptionError(ValueError):
@@ -327,6 +341,54 @@ def top_approaches(top: np.ndarray, minor_xy: np.ndarray) -> tuple[tuple[float, 
     return tuple(poses)
 
 
+def top_part(points: np.ndarray, depth_m: float = TOP_PART_DEPTH_M) -> np.ndarray:
+    """The top of the highest object in a cluster: the cluster's points within ``depth_m`` of its
+    highest point, clustered again (DBSCAN, as :func:`find_cap` does), the part holding the highest.
+
+    Touching objects come out of :func:`cluster_labels` as one cluster whose footprint centre may lie
+    between them, over nothing; the top of the highest of them is one object's.
+
+    Args:
+        points: (N, 3) m, base frame, one cluster.
+
+    Returns:
+        (k, 3) the top part's points; all of ``points`` when too few make a top part.
+    """
+    top = points[points[:, 2] >= points[:, 2].max() - depth_m]
+    if len(top) < MIN_TOP_POINTS:
+        return points
+    labels = cluster_labels(top, min_cluster=MIN_TOP_POINTS)
+    if labels.max() < 0:
+        return points
+    top_label = labels[np.argmax(np.where(labels >= 0, top[:, 2], -np.inf))]
+    return top[labels == top_label]
+
+
+def grasp_point(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the simple grasp generator approaches a cluster, and the axis its fingers close along.
+
+    The top centre (footprint centre, ``top_z``) and the footprint's minor axis; but when the cluster
+    under that centre (within ``CENTRE_RADIUS_M``) is lower than its top part, or absent, and the
+    :func:`top_part` is off the centre by more than ``TOP_PART_OFFSET_M`` (touching objects merged into
+    one cluster: the centre is over a lower one, or between them), the top part's own footprint centre
+    and minor axis, at ``top_z``.
+
+    Returns:
+        (point (3,) m, minor axis (2,) unit).
+    """
+    centre_xy, _, minor, _ = horizontal_frame(points)
+    top_z = float(points[:, 2].max())
+    under = points[np.linalg.norm(points[:, :2] - centre_xy, axis=1) <= CENTRE_RADIUS_M]
+    if len(under) and float(under[:, 2].max()) >= top_z - TOP_PART_DEPTH_M:
+        return np.array([centre_xy[0], centre_xy[1], top_z]), minor  # the centre is on the top: one object
+    part = top_part(points)
+    if len(part) < len(points) and len(part) >= 3:
+        part_xy, _, part_minor, _ = horizontal_frame(part)
+        if float(np.linalg.norm(part_xy - centre_xy)) > TOP_PART_OFFSET_M:
+            return np.array([part_xy[0], part_xy[1], top_z]), part_minor
+    return np.array([centre_xy[0], centre_xy[1], top_z]), minor
+
+
 def describe(points: np.ndarray) -> ObjectCluster:
     """Summary and top approaches of one cluster.
 
@@ -336,18 +398,20 @@ def describe(points: np.ndarray) -> ObjectCluster:
     Returns:
         The cluster: ``centroid`` the centre of its horizontal footprint (x, y) and the middle of its
         height (z); ``axes`` its PCA (row-major 3x3, columns the eigenvectors); ``extent`` along them
-        (0.5 to 99.5 percentile); ``top_z``; two top approaches at (centroid x, y, top_z).
+        (0.5 to 99.5 percentile); ``top_z``; two top approaches at its :func:`grasp_point` (the top
+        centre, or the top of the highest of several merged objects).
     """
     axes = principal_axes(points)
     local = (points - points.mean(axis=0)) @ axes
     lo, hi = np.percentile(local, EXTENT_PERCENTILES, axis=0)
-    centre_xy, _, minor, _ = horizontal_frame(points)
+    centre_xy, _, _, _ = horizontal_frame(points)
     top_z = float(points[:, 2].max())
     bottom_z = float(np.percentile(points[:, 2], EXTENT_PERCENTILES[0]))
     centroid = (float(centre_xy[0]), float(centre_xy[1]), (top_z + bottom_z) / 2)
+    point, minor = grasp_point(points)
     return ObjectCluster(centroid=centroid, axes=tuple(axes.ravel().tolist()),
                          extent=tuple((hi - lo).tolist()), top_z=top_z, n_points=int(len(points)),
-                         approaches=top_approaches(np.array([centre_xy[0], centre_xy[1], top_z]), minor))
+                         approaches=top_approaches(point, minor))
 
 
 # ------------------------------------------------------------------ whole pipeline

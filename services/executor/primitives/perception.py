@@ -39,6 +39,8 @@ CAP_FINGERS_CENTRE_M = {"barrett": (0.0, 0.0), "sdh2": (0.019, 0.0)}
 TABLE_BOUNDS_MIN = (0.25, -0.28, 0.74)
 TABLE_BOUNDS_MAX = (0.75, 0.28, 1.05)
 PICKS = ("nearest", "random", "largest", "highest")
+#: Hand yaws tried over a half turn for an approach with no room for the fingers along its hand x.
+ROOM_YAW_STEPS = 12
 
 
 class _Asking(Primitive):
@@ -105,12 +107,21 @@ class DetectObjectsParams:
     bounds_max: tuple[float, ...] = param(TABLE_BOUNDS_MAX, unit="m", length=3, lo=-5.0, hi=5.0,
                                           doc=_bounds_doc("upper"))
     pick: str = param("nearest", choices=PICKS,
-                      doc="which object: nearest the hand, random (seeded), largest (most points), highest")
-    seed: int = param(0, lo=0, hi=2**31 - 1, doc="seed of a random pick")
+                      doc="which object: nearest the hand, random (seeded; its approach drawn too), largest "
+                          "(most points), highest (these take the approach that turns the wrist least)")
+    seed: int = param(0, lo=0, hi=2**31 - 1,
+                      doc="seed of a random pick (drawn with the snapshot stamp: retries differ)")
     min_points: int = param(30, lo=1, hi=100_000, doc="clusters with fewer points are not objects")
     clearance_m: float = param(0.015, unit="m", lo=0.0, hi=0.3, doc="fingertips this far above the object")
     above_m: float = param(0.08, unit="m", lo=0.0, hi=0.5,
                            doc="the waypoint above the approach: down onto it, up from it with the object")
+    over_z_m: float = param(0.0, unit="m", lo=0.0, hi=5.0,
+                            doc="the approach's fingertips no lower than this base z (a box's walls' top "
+                                "and a margin: the arm's planner keeps the hand clear of them, the grasp "
+                                "comes down the rest); 0: no floor")
+    finger_room_m: float = param(0.06, unit="m", lo=0.0, hi=0.5,
+                                 doc="room inside the region wanted along the hand x, both ways, at the "
+                                     "approach (the open Barrett's fingers stand 5 cm off its centre on x)")
     fingertip_m: float | None = param(None, unit="m", lo=0.0, hi=0.5,
                                       doc="fingertips past the hand frame; None: the hand kind's")
     query_timeout_s: float = param(10.0, unit="s", lo=0.1, hi=120.0, doc="wall seconds for the answer")
@@ -125,8 +136,9 @@ class DetectObjects(_Asking):
     """Detect the objects in a region and choose one to grasp (Sec. 3.4.1, 3.4.3 'vision').
 
     Events: ``found`` (outputs ``approach``: hand pose (7,) over the chosen object, fingertips
-    ``clearance_m`` above its top; ``approach_waypoints`` and ``carry_waypoints``: ``[above]``, the
-    approach raised by ``above_m``; ``centroid`` (3,), ``extent`` (3,) m; ``count``: objects seen),
+    ``clearance_m`` above its top, or at ``over_z_m`` if that is higher; ``approach_waypoints`` and
+    ``carry_waypoints``: ``[above]``, the approach raised by ``above_m``; ``centroid`` (3,), ``extent``
+    (3,) m; ``count``: objects seen),
     ``none_left`` (no cluster in the region), ``failure`` (no answer, or an object with no approach).
     """
 
@@ -153,12 +165,18 @@ class DetectObjects(_Asking):
         if not objects:
             return Outcome("none_left", f"no object in the region ({len(answer.clusters)} clusters, "
                                         f"{answer.n_points} points)", measurements={"count": 0.0})
-        chosen = self._choose(objects)
+        # a random pick draws from (seed, the snapshot stamp): a retry, on a later snapshot, may take another
+        # object or approach (the one it failed on may be out of the arm's reach); a run repeats with its seed
+        rng = np.random.default_rng([self.params.seed, max(int(answer.stamp_ns), 0)])
+        chosen = self._choose(objects, rng)
         if not chosen.approaches:
             return Outcome(BaseEvent.FAILURE.value, "detect_objects: the object has no approach vector")
-        grasp = self._best_approach(chosen, tick)
+        grasp = self._best_approach(chosen, tick, rng)
         rot = quat_to_rot(grasp[3:])
         hand = np.array(grasp[:3]) - rot[:, 2] * (self.fingertip + self.params.clearance_m)
+        tips_z = float(hand[2] + rot[2, 2] * self.fingertip)
+        if tips_z < self.params.over_z_m:
+            hand[2] += self.params.over_z_m - tips_z
         approach = _pose(hand, rot)
         above = _pose(hand + [0.0, 0.0, self.params.above_m], rot)
         return Outcome("found", f"{len(objects)} object(s); the {self.params.pick} at "
@@ -168,21 +186,58 @@ class DetectObjects(_Asking):
                                 "carry_waypoints": [above], "centroid": tuple(chosen.centroid),
                                 "extent": tuple(chosen.extent), "count": len(objects)})
 
-    def _choose(self, objects: list[ObjectCluster]) -> ObjectCluster:
+    def _choose(self, objects: list[ObjectCluster], rng: np.random.Generator) -> ObjectCluster:
+        """The object of the ``pick`` strategy (``rng`` draws a random pick)."""
         pick = self.params.pick
         if pick == "random":
-            return objects[int(np.random.default_rng(self.params.seed).integers(len(objects)))]
+            return objects[int(rng.integers(len(objects)))]
         if pick == "largest":
             return max(objects, key=lambda c: c.n_points)
         if pick == "highest":
             return max(objects, key=lambda c: c.top_z)
         return min(objects, key=lambda c: float(np.linalg.norm(np.array(c.centroid) - self.origin)))
 
-    def _best_approach(self, cluster: ObjectCluster, tick: Tick) -> tuple[float, ...]:
-        """Of the cluster's approach vectors, the one whose hand x is nearest the current (least wrist turn);
-        x and -x close the same fingers, so the sign does not count."""
+    def _room(self, approach: tuple[float, ...]) -> float:
+        """Room (m) along the approach's hand x, both ways, from its point to the edge of the region's xy."""
+        x = quat_to_rot(approach[3:])[:2, 0]
+        p = np.asarray(approach[:2], dtype=float)
+        lo, hi = np.asarray(self.params.bounds_min[:2]), np.asarray(self.params.bounds_max[:2])
+        room = math.inf
+        for d in (x, -x):
+            for i in range(2):
+                if abs(d[i]) > 1e-9:
+                    edge = hi[i] if d[i] > 0 else lo[i]
+                    room = min(room, max(float((edge - p[i]) / d[i]), 0.0))
+        return room
+
+    def _roomiest_turn(self, approach: tuple[float, ...]) -> tuple[float, ...]:
+        """The top approach at ``approach``'s point turned about the vertical to the hand x with the most room
+        (in ``ROOM_YAW_STEPS`` steps over a half turn; the approach itself when none has more)."""
+        best, best_room = approach, self._room(approach)
+        for k in range(ROOM_YAW_STEPS):
+            turned = (*approach[:3], *rot_to_quat(down_rotation(math.pi * k / ROOM_YAW_STEPS)).tolist())
+            room = self._room(turned)
+            if room > best_room + 1e-9:
+                best, best_room = turned, room
+        return best
+
+    def _best_approach(self, cluster: ObjectCluster, tick: Tick,
+                       rng: np.random.Generator) -> tuple[float, ...]:
+        """The approach vector to take of the cluster's.
+
+        The fingers open widest along the hand x: of the approaches that leave ``finger_room_m`` inside the
+        region along it (all of them on an open table; near a box's wall, those along the wall), or else
+        the roomiest turned to the hand x with the most room (near a corner), a random pick draws one, the
+        others take the one whose hand x is nearest the current (least wrist turn; x and -x close the same
+        fingers, so the sign does not count).
+        """
+        rooms = [self._room(a) for a in cluster.approaches]
+        fits = [a for a, r in zip(cluster.approaches, rooms, strict=True) if r >= self.params.finger_room_m]
+        candidates = fits or [self._roomiest_turn(cluster.approaches[int(np.argmax(rooms))])]
+        if self.params.pick == "random":
+            return candidates[int(rng.integers(len(candidates)))]
         x_now = quat_to_rot(tick.arm.ee_pose[3:])[:, 0]
-        return max(cluster.approaches, key=lambda a: abs(float(quat_to_rot(a[3:])[:, 0] @ x_now)))
+        return max(candidates, key=lambda a: abs(float(quat_to_rot(a[3:])[:, 0] @ x_now)))
 
 
 # ------------------------------------------------------------------ detect_cap

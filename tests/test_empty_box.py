@@ -1,0 +1,210 @@
+"""Emptying a box (Sec. 3.4.3, Fig. 3.24, the 'vision' strategy): ``plans/empty_box.yaml`` walked in process.
+
+The plan, its primitives and the real perception pipeline on the in-process world's rendered head camera
+(``services.perception.local.LocalPerception``) run on the right arm (``torso/right``); only the test reads
+the truth, to judge whether the box is empty.  The fast tests check what ``detect_objects`` adds for a box:
+retries that differ, the approach whose open fingers fit inside the box, the fingertips over the walls.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+import services.sim  # noqa: F401  (MUJOCO_GL=egl before MuJoCo picks a backend)
+from common import tasks
+from common.geometry import down_rotation, quat_to_rot, rot_to_quat, yaw_of
+from common.messages import DetectReply, ObjectCluster
+from common.scenario import load_scenario
+from services.broker.runner import NodeResult, PlanRun
+from services.executor import vocabulary
+from services.executor.harness import InProcessCell
+from services.executor.primitives.perception import FINGERTIP_M
+from services.perception.local import LocalPerception
+
+SIDE = "right"
+#: The pass-through box stays this far inside the box's walls, m (their inner faces would be clusters).
+BOX_INSET_M = 0.015
+#: The pass-through box reaches this far below the floor and above it, m.
+BELOW_FLOOR_M, ABOVE_FLOOR_M = 0.02, 0.3
+#: The approach's fingertips this far over the walls' top, m (the planner's clearance is 1 cm).
+OVER_WALLS_M = 0.02
+#: Where the objects go: this far beyond the box's -y wall, the hand at this height (base z), m.
+PLACE_BESIDE_M, PLACE_Z_M = 0.15, 1.0
+#: An object still in the box: its origin inside the box's inner footprint grown by this, and above the
+#: table by more than this (m).
+IN_BOX_MARGIN_M = 0.02
+ABOVE_TABLE_M = 0.0
+#: Seeds walked by the slow test: one walk of the 16 looks the plan allows takes 3 to 8 minutes of wall time
+#: on two shared cores.  Seed 1 came nearest (4 of 5 out in 16 attempts, Dec. 2026).
+SLOW_SEEDS = (1,)
+#: Objects of the 5 the plan takes out on the seeds of SLOW_SEEDS today (measured 2026-12-13: 4 on seed 1;
+#: the fifth, the toy hammer lying flat, defeats the grasp). Raise it as the grasp improves; the goal is 5.
+MIN_REMOVED = 4
+POSE_TOL_M = 1e-9
+
+
+# ------------------------------------------------------------------ detect_objects in a box
+
+
+class _Port:
+    """Answers every detect with ``reply`` (its stamp replaced by the next of ``stamps``)."""
+
+    def __init__(self, reply: DetectReply, stamps=(1,)):
+        self.reply, self.stamps = reply, list(stamps)
+
+    def ask(self, key, request, reply_cls, timeout_s):
+        f: concurrent.futures.Future = concurrent.futures.Future()
+        stamp = self.stamps.pop(0) if len(self.stamps) > 1 else self.stamps[0]
+        f.set_result(dataclasses.replace(self.reply, stamp_ns=stamp))
+        return f
+
+
+def _cluster(x: float, y: float, top: float, yaw: float = 0.0) -> ObjectCluster:
+    poses = tuple((x, y, top, *rot_to_quat(down_rotation(a)).tolist()) for a in (yaw, yaw + math.pi / 2))
+    return ObjectCluster(centroid=(x, y, top - 0.03), axes=tuple(np.eye(3).ravel().tolist()),
+                         extent=(0.06, 0.06, 0.06), top_z=top, n_points=500, approaches=poses)
+
+
+@pytest.fixture(scope="module")
+def cell():
+    return InProcessCell("empty")
+
+
+def _detect(cell: InProcessCell, port, **values):
+    emb = dataclasses.replace(cell.embodiment(SIDE), queries=port)
+    return cell.run(SIDE, vocabulary.build(emb).registry.create("detect_objects", values, emb)).outcome
+
+
+BOX = {"bounds_min": [0.365, -0.095, 0.74], "bounds_max": [0.635, 0.095, 1.06]}
+
+
+def test_random_pick_draws_with_the_snapshot_stamp(cell):
+    reply = DetectReply(stamp_ns=1, clusters=tuple(_cluster(0.45 + 0.03 * i, 0.0, 0.82) for i in range(5)))
+    stamps = [1_000_000 * k for k in range(1, 9)]
+
+    def picks():
+        return [_detect(cell, _Port(reply, [s]), pick="random", seed=3, **BOX).outputs["centroid"]
+                for s in stamps]
+
+    first = picks()
+    assert len(set(first)) > 1, "a retry (a later snapshot) never chose another object"
+    assert picks() == first  # the same seed and stamps: the same run
+
+
+@pytest.mark.parametrize("x, y, along", [(0.61, 0.0, "y"), (0.5, -0.08, "x"), (0.39, 0.02, "y")])
+def test_near_a_wall_the_fingers_open_along_it(cell, x, y, along):
+    reply = DetectReply(stamp_ns=1, clusters=(_cluster(x, y, 0.82),))
+    for pick in ("random", "nearest"):
+        for seed in range(3):
+            out = _detect(cell, _Port(reply), pick=pick, seed=seed, **BOX)
+            hand_x = quat_to_rot(out.outputs["approach"][3:])[:, 0]
+            assert abs(hand_x["xy".index(along)]) == pytest.approx(1.0, abs=1e-6), (pick, seed, hand_x)
+
+
+def test_in_a_corner_the_approach_turns_to_the_most_room(cell):
+    # both of the object's approaches diagonal, neither with room along its hand x: the hand turns
+    reply = DetectReply(stamp_ns=1, clusters=(_cluster(0.435, -0.073, 0.84, yaw=math.radians(-43)),))
+    out = _detect(cell, _Port(reply), pick="random", **BOX)
+    approach = out.outputs["approach"]
+    hand_x = quat_to_rot(approach[3:])[:2, 0]
+    assert np.allclose(approach[:2], (0.435, -0.073), atol=POSE_TOL_M)
+    lo, hi = np.array(BOX["bounds_min"][:2]), np.array(BOX["bounds_max"][:2])
+    p = np.array(approach[:2])
+    room = min((np.where(d > 0, hi, lo)[i] - p[i]) / d[i] for d in (hand_x, -hand_x) for i in range(2)
+               if abs(d[i]) > 1e-9)
+    assert room >= 0.06  # the finger_room_m default: now it fits
+
+
+def test_the_fingertips_stay_over_the_walls(cell):
+    reply = DetectReply(stamp_ns=1, clusters=(_cluster(0.5, 0.0, 0.79),))
+    tips = FINGERTIP_M["barrett"]
+    low = _detect(cell, _Port(reply), clearance_m=0.015, **BOX).outputs["approach"]
+    assert low[2] == pytest.approx(0.79 + 0.015 + tips, abs=POSE_TOL_M)
+    high = _detect(cell, _Port(reply), clearance_m=0.015, over_z_m=0.88, **BOX).outputs
+    assert high["approach"][2] == pytest.approx(0.88 + tips, abs=POSE_TOL_M)
+    assert high["approach_waypoints"][0][2] > high["approach"][2]
+    over = _detect(cell, _Port(reply), clearance_m=0.015, over_z_m=0.7, **BOX).outputs["approach"]
+    assert over == pytest.approx(low, abs=POSE_TOL_M)  # a floor under the approach changes nothing
+
+
+# ------------------------------------------------------------------ the plan, in process
+
+
+class _InProcessExecutor:
+    """The broker runner's Executor over the in-process cell: one primitive at a time on SIDE."""
+
+    def __init__(self, cell: InProcessCell, embodiment):
+        self.cell, self.emb = cell, embodiment
+        self.registry = vocabulary.build(embodiment).registry
+        self.grasps = 0
+
+    def run(self, primitive, params, role="main"):
+        prim = self.registry.create(primitive, params, self.emb)
+        self.grasps += primitive == "grasp"
+        o = self.cell.run(SIDE, prim).outcome
+        return NodeResult(o.event, o.message, dict(o.measurements), dict(o.outputs))
+
+
+def box_inputs(seed: int, cell: InProcessCell) -> dict:
+    """The plan's inputs from the known box (the scenario's, as a person would give them)."""
+    box = load_scenario("empty_box", seed).box
+    x, y, z = box.pose[:3]
+    ix, iy, h = box.inner_size
+    w = box.wall
+    floor = z + w
+    rot = down_rotation(yaw_of(cell.tick_of(SIDE).arm.ee_pose[3:]))
+    zc = z + (h + w) / 2
+    walls = [{"type": "box", "center": [x + sx * (ix / 2 + w / 2), y, zc],
+              "half_size": [w / 2, iy / 2 + w, (h + w) / 2]} for sx in (-1, 1)] + \
+            [{"type": "box", "center": [x, y + sy * (iy / 2 + w / 2), zc],
+              "half_size": [ix / 2 + w, w / 2, (h + w) / 2]} for sy in (-1, 1)]
+    return {"box_min": [x - ix / 2 + BOX_INSET_M, y - iy / 2 + BOX_INSET_M, floor - BELOW_FLOOR_M],
+            "box_max": [x + ix / 2 - BOX_INSET_M, y + iy / 2 - BOX_INSET_M, floor + ABOVE_FLOOR_M],
+            "place_approach": [x, y - iy / 2 - w - PLACE_BESIDE_M, PLACE_Z_M, *rot_to_quat(rot).tolist()],
+            "walls": walls, "over_z": z + h + w + OVER_WALLS_M, "seed": seed}
+
+
+def objects_in_box(seed: int, cell: InProcessCell) -> list[str]:
+    """Truth (the test's only): the objects whose origin is still inside the box's footprint."""
+    box = load_scenario("empty_box", seed).box
+    x, y, z = box.pose[:3]
+    ix, iy, _ = box.inner_size
+    return [o.name for o in cell.world.truth().objects
+            if abs(o.pose[0] - x) < ix / 2 + IN_BOX_MARGIN_M and abs(o.pose[1] - y) < iy / 2 + IN_BOX_MARGIN_M
+            and o.pose[2] > z + ABOVE_TABLE_M]
+
+
+#: Two runs of the same seed took different paths (155 s and 358 s of wall time, both 4 objects out): the
+#: transport's planner has a wall-clock budget, so a loaded machine plans differently. Out of CI until the run
+#: repeats; make test-unstable runs it.
+@pytest.mark.slow
+@pytest.mark.unstable
+@pytest.mark.parametrize("seed", SLOW_SEEDS)
+def test_empty_box_plan_takes_the_objects_out_of_the_box(seed):
+    """The real plan, perception on the rendered camera, the right arm: objects leave the box (today the run
+    ends once a failed pick leaves the hand where it cannot get out, or after its 16 looks)."""
+    cell = InProcessCell("empty_box", seed=seed)
+    n = len(objects_in_box(seed, cell))
+    assert n == 5, f"seed {seed}: the scenario put {n} objects in the box"
+    port = LocalPerception(cell.world)
+    try:
+        emb = dataclasses.replace(cell.embodiment(SIDE), queries=port)
+        ex = _InProcessExecutor(cell, emb)
+        lib = tasks.Library()
+        events = []
+        walk = PlanRun(lib.get("empty_box"), lib, box_inputs(seed, cell), on_event=events.append)
+        outcome = walk.run(ex)
+        left = objects_in_box(seed, cell)
+    finally:
+        port.close()
+    removed = n - len(left)
+    ended = [e.name for e in events if e.kind == "event" and len(e.path) == 1][-3:]
+    assert removed >= MIN_REMOVED, (f"seed {seed}: {removed} of {n} out ({walk.message}, "
+                                    f"last events {ended}); still in: {left}")
+    if outcome == "success":
+        assert left == [], f"seed {seed}: the plan saw none left, but {left} are in the box"
