@@ -122,6 +122,14 @@ class FakeExecutor:
             d.undeclare()
 
 
+def wait_calls(fake: FakeExecutor, n: int, timeout_s: float = 20.0) -> None:
+    """Until the fake executor has been asked ``n`` runs."""
+    deadline = time.monotonic() + timeout_s
+    while len(fake.calls) < n:
+        assert time.monotonic() < deadline, fake.calls
+        time.sleep(0.05)
+
+
 @pytest.fixture
 def cell(tmp_path):
     with router() as endpoint, peer(endpoint) as session:
@@ -193,10 +201,7 @@ def test_one_plan_per_arm_and_cancel_preempts_the_running_primitive(cell):
     fake.script["grasp"] = deque([("success", 30.0)])  # a long grasp
     first = mp(endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/right", *INPUTS)
     plan_id = first.stdout.split()[1]
-    deadline = time.monotonic() + 20
-    while len(fake.calls) < 2:
-        assert time.monotonic() < deadline, fake.calls
-        time.sleep(0.05)
+    wait_calls(fake, 2)
     second = mp(endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/right", *INPUTS)
     assert second.returncode == 1 and f"torso/right is busy: plan {plan_id} runs on it" in second.stdout
     assert mp(endpoint, "cancel", plan_id).returncode == 0
@@ -223,10 +228,7 @@ def _kill_mid_grasp(cell, grasp_s: float) -> tuple[str, str]:
     fake.script["grasp"] = deque([("success", grasp_s)])
     started = mp(endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/right", *INPUTS)
     plan_id = started.stdout.split()[1]
-    deadline = time.monotonic() + 20
-    while len(fake.calls) < 7:  # 5 of the first plan, then transport and grasp of this one
-        assert time.monotonic() < deadline, fake.calls
-        time.sleep(0.05)
+    wait_calls(fake, 7)  # 5 of the first plan, then transport and grasp of this one
     os.kill(broker.proc.pid, signal.SIGKILL)
     broker.proc.wait()
     return done_id, plan_id
@@ -286,10 +288,7 @@ def test_an_executor_lost_mid_primitive_ends_the_plan_naming_it(cell):
     fake.script["grasp"] = deque([("success", 60.0)])  # it never answers: the executor dies first
     started = mp(endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/right", *INPUTS)
     plan_id = started.stdout.split()[1]
-    deadline = time.monotonic() + 20
-    while len(fake.calls) < 2:
-        assert time.monotonic() < deadline, fake.calls
-        time.sleep(0.05)
+    wait_calls(fake, 2)
     t0 = time.monotonic()
     fake.token.undeclare()  # what the router sees when the executor process dies
     while True:

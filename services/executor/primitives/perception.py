@@ -25,6 +25,7 @@ from common.geometry import down_rotation, quat_to_rot, rot_to_quat
 from common.messages import CapReply, CapRequest, DetectReply, DetectRequest, ObjectCluster
 from services.executor.primitive import STOP, BaseEvent, Commands, Outcome, ParamError, Primitive, Tick, param
 from services.executor.primitives.basic import BASE_EVENTS
+from services.executor.primitives.unscrew import FINGERS_CENTRE
 from services.executor.queries import NoQueries
 
 #: Fingertips past the hand frame along its z, open hand, per hand kind (m; models/*.xml).
@@ -32,8 +33,6 @@ FINGERTIP_M = {"barrett": 0.144, "sdh2": 0.175, "parallel": 0.054}
 #: The hand frame above a cap's centre where the grasping fingertips close on its side, per hand kind (m;
 #: measured in tests/test_primitive_unscrew.py).
 CAP_GRASP_HEIGHT_M = {"barrett": 0.125, "sdh2": 0.167}
-#: The middle of the grasping (pinch) fingers, (x, y) in the hand frame, m (unscrew.FINGERS_CENTRE).
-CAP_FINGERS_CENTRE_M = {"barrett": (0.0, 0.0), "sdh2": (0.019, 0.0)}
 #: Default detection region: the table top between the hands at home (y = +-0.35 m, the fingers hanging into
 #: view down to z ~ 0.83 m: perception has no self-filter yet), up to 30 cm above it (base frame, m).
 TABLE_BOUNDS_MIN = (0.25, -0.28, 0.74)
@@ -96,6 +95,13 @@ def _pose(pos: np.ndarray, rot: np.ndarray) -> tuple[float, ...]:
 # ------------------------------------------------------------------ detect_objects
 
 
+def check_bounds(bounds_min, bounds_max) -> None:
+    """ParamError naming both corners when ``bounds_min`` is above ``bounds_max`` on some axis."""
+    low = [f"{a} > {b}" for a, b in zip(bounds_min, bounds_max, strict=True) if a > b]
+    if low:
+        raise ParamError(f"bounds_min {bounds_min} is above bounds_max {bounds_max} ({low})")
+
+
 def _bounds_doc(which: str) -> str:
     return f"{which} corner (3,) of the region to look in, base frame (the known box's inside, or the table)"
 
@@ -127,9 +133,7 @@ class DetectObjectsParams:
     query_timeout_s: float = param(10.0, unit="s", lo=0.1, hi=120.0, doc="wall seconds for the answer")
 
     def validate(self) -> None:
-        low = [f"{a} > {b}" for a, b in zip(self.bounds_min, self.bounds_max, strict=True) if a > b]
-        if low:
-            raise ParamError(f"bounds_min {self.bounds_min} is above bounds_max {self.bounds_max} ({low})")
+        check_bounds(self.bounds_min, self.bounds_max)
 
 
 class DetectObjects(_Asking):
@@ -275,7 +279,8 @@ class DetectCap(_Asking):
         if params.grasp_height_m is None and kind not in CAP_GRASP_HEIGHT_M:
             raise ParamError(f"detect_cap: grasp_height_m: no default for hand kind {kind!r}; give it")
         self.height = params.grasp_height_m if params.grasp_height_m is not None else CAP_GRASP_HEIGHT_M[kind]
-        self.centre_hand = np.array([*CAP_FINGERS_CENTRE_M.get(kind, (0.0, 0.0)), 0.0])
+        # the middle of the pinching fingers, as unscrew centres them on the cap
+        self.centre_hand = np.array([*FINGERS_CENTRE.get((kind, "pinch"), (0.0, 0.0)), 0.0])
 
     def ask(self) -> concurrent.futures.Future:
         p = self.params

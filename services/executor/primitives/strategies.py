@@ -28,7 +28,7 @@ import numpy as np
 from common import keys
 from common.geometry import axis_angle, down_rotation, quat_to_rot
 from common.messages import DetectReply, DetectRequest
-from services.executor.primitive import BaseEvent, Commands, Outcome, ParamError, Tick, param
+from services.executor.primitive import BaseEvent, Commands, Outcome, Tick, param
 from services.executor.primitives.basic import BASE_EVENTS
 from services.executor.primitives.perception import (
     TABLE_BOUNDS_MAX,
@@ -36,6 +36,7 @@ from services.executor.primitives.perception import (
     _Asking,
     _bounds_doc,
     _pose,
+    check_bounds,
 )
 
 STRATEGIES = ("random", "vision")
@@ -62,8 +63,7 @@ class ApproachVectorParams:
     query_timeout_s: float = param(10.0, unit="s", lo=0.1, hi=120.0, doc="wall seconds for the answer")
 
     def validate(self) -> None:
-        if any(a > b for a, b in zip(self.bounds_min, self.bounds_max, strict=True)):
-            raise ParamError(f"bounds_min {self.bounds_min} is above bounds_max {self.bounds_max}")
+        check_bounds(self.bounds_min, self.bounds_max)
 
 
 class ApproachVector(_Asking):
