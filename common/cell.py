@@ -501,14 +501,14 @@ def arm_device(model: mujoco.MjModel, side: str) -> ArmDevice:
 
 @dataclasses.dataclass(frozen=True)
 class TactilePad:
-    """One fingertip tactile array.
+    """One tactile array on one phalanx.
 
     Attributes:
-        name: the finger (``f1`` ...), also the pad's name.
-        pad_site: id of ``{side}_{finger}_pad``, the pad frame (x along the finger toward the
+        name: the finger (``f1`` ...) for a fingertip pad, ``{finger}_prox`` for a proximal one.
+        pad_site: id of ``{side}_{name}_pad``, the pad frame (x along the finger toward the
             tip, z the outward normal of the pad).
-        body: id of the body carrying the pad (the distal link).
-        shape: (rows, cols); rows run along the finger from the distal joint toward the tip.
+        body: id of the body carrying the pad (the distal link; the proximal for a proximal pad).
+        shape: (rows, cols); rows run along the finger from the phalanx's joint toward the tip.
         site_ids: (rows*cols,) taxel site ids ``{side}_{finger}_tx_{row}_{col}``, row-major.
         sensor_adr: (rows*cols,) sensordata addresses of their ``touch`` sensors, row-major;
             each reads the normal force (N) of the contacts inside its box.
@@ -554,9 +554,12 @@ class HandDevice:
             spread; SDH2: F3 rotation = F1 rotation).
         fingers: finger names ``f1``, ``f2``, ``f3``.
         finger_bodies: (3,) ids of the ``{side}_{finger}`` bodies.
-        pads: per finger, its :class:`TactilePad`, in ``fingers`` order.
+        pads: per finger, its fingertip :class:`TactilePad`, in ``fingers`` order.
         hand_site: id of ``{side}_hand_frame``.
         base_body: id of ``{side}_hand_base`` (fixed to the FT sensor body).
+        proximal_pads: the proximal-link pads (named ``{finger}_prox``), in ``fingers`` order; the SDH2
+            has one per finger (rows 4.. of the finger's taxel grid ``{side}_{finger}_tx_<row>_<col>``),
+            the other hands none.  :meth:`finger_pads` gives a finger's pads in grid order.
     """
     side: str
     kind: str
@@ -578,6 +581,7 @@ class HandDevice:
     pads: tuple[TactilePad, ...]
     hand_site: int
     base_body: int
+    proximal_pads: tuple[TactilePad, ...] = ()
 
     def pad(self, finger: str) -> TactilePad:
         """The pad of ``finger``; raises KeyError naming the fingers if unknown."""
@@ -585,6 +589,11 @@ class HandDevice:
             if p.name == finger:
                 return p
         raise KeyError(f"hand {self.side} has no finger {finger!r} (fingers: {self.fingers})")
+
+    def finger_pads(self, finger: str) -> tuple[TactilePad, ...]:
+        """Every pad of ``finger`` in the order of its taxel grid's rows: the fingertip pad, then the
+        proximal one if the hand has it (the sim publishes them as one grid, rows concatenated)."""
+        return (self.pad(finger), *(p for p in self.proximal_pads if p.name == f"{finger}_prox"))
 
 
 FINGERS = ("f1", "f2", "f3")
@@ -596,9 +605,16 @@ def _names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
     return [mujoco.mj_id2name(model, obj, i) or "" for i in range(count)]
 
 
-def _tactile_pad(model: mujoco.MjModel, side: str, finger: str) -> TactilePad:
-    """Find ``{side}_{finger}_tx_{row}_{col}`` sites and their touch sensors; row-major."""
+def _tactile_pad(model: mujoco.MjModel, side: str, finger: str, pad: str = "") -> TactilePad:
+    """Find the ``{side}_{finger}_tx_{row}_{col}`` sites on the body of the pad site and their touch sensors.
+
+    A finger's taxel grid may span several phalanges (the SDH2's: rows 0-3 on the distal link, 4-7 on
+    the proximal): the pad ``{side}_{finger}{pad}_pad`` takes the taxels on its own body, rows
+    renumbered from 0, row-major.  ``pad`` is "" for the fingertip pad, ``_prox`` for a proximal one.
+    """
     prefix = f"{side}_{finger}_tx_"
+    pad_site = _id(model, mujoco.mjtObj.mjOBJ_SITE, f"{side}_{finger}{pad}_pad")
+    body = int(model.site_bodyid[pad_site])
     cells = []
     for i, name in enumerate(_names(model, mujoco.mjtObj.mjOBJ_SITE, model.nsite)):
         if name.startswith(prefix):
@@ -606,23 +622,24 @@ def _tactile_pad(model: mujoco.MjModel, side: str, finger: str) -> TactilePad:
                 row, col = (int(x) for x in name[len(prefix):].split("_"))
             except ValueError:
                 raise ValueError(f"taxel site {name!r} is not named {prefix}<row>_<col>") from None
-            cells.append((row, col, i))
+            if int(model.site_bodyid[i]) == body:
+                cells.append((row, col, i))
     if not cells:
-        raise ValueError(f"model has no taxel sites {prefix}<row>_<col>")
+        raise ValueError(f"model has no taxel sites {prefix}<row>_<col> on the body of "
+                         f"{side}_{finger}{pad}_pad")
     cells.sort()
+    first = cells[0][0]
+    cells = [(r - first, c, i) for r, c, i in cells]
     rows, cols = 1 + max(c[0] for c in cells), 1 + max(c[1] for c in cells)
     if rows * cols != len(cells):
-        raise ValueError(f"taxels {prefix}*: {len(cells)} sites do not fill a {rows} x {cols} grid")
-    pad_site = _id(model, mujoco.mjtObj.mjOBJ_SITE, f"{side}_{finger}_pad")
-    body = int(model.site_bodyid[pad_site])
+        raise ValueError(f"taxels {prefix}* of {side}_{finger}{pad}_pad: {len(cells)} sites do not fill a "
+                         f"{rows} x {cols} grid")
     site_ids = tuple(c[2] for c in cells)
     sensor_of = {int(model.sensor_objid[s]): int(model.sensor_adr[s]) for s in range(model.nsensor)
                  if model.sensor_type[s] == mujoco.mjtSensor.mjSENS_TOUCH}
     missing = [model.site(s).name for s in site_ids if s not in sensor_of]
     if missing:
         raise ValueError(f"taxel sites without a touch sensor: {missing}")
-    if any(int(model.site_bodyid[s]) != body for s in site_ids):
-        raise ValueError(f"taxels {prefix}* are not all on the body of {side}_{finger}_pad")
     # pad frame and taxels share a body: their relative placement is a model constant
     pad_rot = np.zeros(9)
     mujoco.mju_quat2Mat(pad_rot, model.site_quat[pad_site])
@@ -631,8 +648,15 @@ def _tactile_pad(model: mujoco.MjModel, side: str, finger: str) -> TactilePad:
     tx_rot = np.zeros(9)
     mujoco.mju_quat2Mat(tx_rot, model.site_quat[site_ids[0]])
     half = np.abs(pad_rot.T @ tx_rot.reshape(3, 3)) @ model.site_size[site_ids[0]]
-    return TactilePad(name=finger, pad_site=pad_site, body=body, shape=(rows, cols), site_ids=site_ids,
-                      sensor_adr=tuple(sensor_of[s] for s in site_ids), positions=positions, half_size=half)
+    return TactilePad(name=f"{finger}{pad}", pad_site=pad_site, body=body, shape=(rows, cols),
+                      site_ids=site_ids, sensor_adr=tuple(sensor_of[s] for s in site_ids),
+                      positions=positions, half_size=half)
+
+
+def _proximal_pads(model: mujoco.MjModel, side: str, fingers: tuple[str, ...]) -> tuple[TactilePad, ...]:
+    """The proximal pads ``{side}_{finger}_prox_pad`` the hand has (the SDH2: one per finger; others none)."""
+    names = set(_names(model, mujoco.mjtObj.mjOBJ_SITE, model.nsite))
+    return tuple(_tactile_pad(model, side, f, "_prox") for f in fingers if f"{side}_{f}_prox_pad" in names)
 
 
 def _couplings(model: mujoco.MjModel, joint_ids: set[int]) -> tuple[Coupling, ...]:
@@ -679,6 +703,7 @@ def hand_device(model: mujoco.MjModel, side: str) -> HandDevice:
         pads=tuple(_tactile_pad(model, side, f) for f in fingers),
         hand_site=_id(model, mujoco.mjtObj.mjOBJ_SITE, f"{side}_hand_frame"),
         base_body=_id(model, mujoco.mjtObj.mjOBJ_BODY, f"{side}_hand_base"),
+        proximal_pads=_proximal_pads(model, side, fingers),
     )
 
 

@@ -142,10 +142,12 @@ TASK_SCHEMA: dict[str, Any] = {
                         "description": "the role (embodiment) that runs the node; default 'main'",
                     },
                     "max_visits": {
-                        "type": "integer",
-                        "minimum": 1,
+                        "oneOf": [
+                            {"type": "integer", "minimum": 1},
+                            {"type": "string", "pattern": r"^\$inputs\.[a-z][a-z0-9_]*$"},
+                        ],
                         "description": "entered more often than this (a loop), the node does not run and "
-                        "emits 'max_visits' instead",
+                        "emits 'max_visits' instead; a number, or $inputs.NAME (an integer input)",
                     },
                     "params": {
                         "type": "object",
@@ -192,7 +194,7 @@ class Node:
     params: Mapping[str, Any]
     on: Mapping[str, str]
     role: str | None = None
-    max_visits: int | None = None
+    max_visits: int | str | None = None  # a bound, or "$inputs.NAME"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -531,6 +533,7 @@ def _check_node(task: Task, node: Node, entries, library: Library, doms, issue) 
         missing = [e for e in events if e not in node.on]
         if missing:
             issue(node.id, "on", f"events {missing} go nowhere: give each a next node, or add 'default'")
+    _check_max_visits(task, node, issue)
     spec = _param_specs(node, entries, library)
     for name, value in node.params.items():
         fld = f"params.{name}"
@@ -564,6 +567,22 @@ def _check_node(task: Task, node: Node, entries, library: Library, doms, issue) 
         for name, sub_spec in spec.items():
             if name not in node.params and "default" not in sub_spec:
                 issue(node.id, "params", f"sub-task {node.task!r} needs input {name!r} ({sub_spec['type']})")
+
+
+def _check_max_visits(task: Task, node: Node, issue) -> None:
+    """A ``max_visits`` from an input needs an integer input of the task (the schema checks its form)."""
+    ref = parse_ref(node.max_visits)
+    if ref is None or not ref["input"]:
+        return
+    spec = task.inputs.get(ref["input"])
+    if spec is None:
+        issue(node.id, "max_visits",
+              f"{node.max_visits!r}: no input {ref['input']!r}; inputs: {sorted(task.inputs)}")
+    elif spec.get("type") != "integer":
+        issue(node.id, "max_visits", f"{node.max_visits!r}: input {ref['input']!r} is a {spec.get('type')}, "
+              "not an integer")
+    elif "default" in spec and not (isinstance(spec["default"], int) and spec["default"] >= 1):
+        issue(node.id, "max_visits", f"{node.max_visits!r}: the default {spec['default']!r} is not >= 1")
 
 
 def _param_specs(node: Node, entries, library: Library) -> dict[str, Any] | None:

@@ -16,6 +16,11 @@
   along the finger from the distal joint toward the tip, 18.25 mm pitch, from 1.25 mm before the
   face's joint end to 3.25 mm past the tip; columns across, 9 mm pitch, 1.5 mm past each side;
   3 mm deep into the link and out of it), abutting without overlap.  See the taxel class below.
+  Like the real SDH2 (a tactile pad on every phalanx), each proximal link carries a 4 x 3 grid
+  too (`ptaxel` class, pad frame `{finger}_prox_pad`), rows 4..7 of the finger's grid, from the
+  proximal joint toward the distal one: a grasp resting on the proximal links (the pinch of an
+  object wider than the fingertips reach around) is felt.  The sim publishes each finger's
+  8 x 3 grid as one pad.
 -->
 <mujoco model="sdh2">
   <compiler angle="degree" autolimits="true"/>
@@ -55,6 +60,12 @@
       <default class="taxel">
         <site type="box" size="0.0030 0.004500 0.009125" rgba="0.1 0.5 0.9 0.6" group="4"/>
       </default>
+      <!-- proximal taxels: the same scheme on the proximal link's inner face (86.5 mm long, 24 mm
+           wide): 4 rows of 22.75 mm from 1.25 mm before the proximal joint end to 3.25 mm past the
+           distal joint end, 3 columns of 9 mm -->
+      <default class="ptaxel">
+        <site type="box" size="0.0030 0.004500 0.011375" rgba="0.1 0.5 0.9 0.6" group="4"/>
+      </default>
     </default>
   </default>
 
@@ -69,6 +80,20 @@
         <body name="f1_prox" pos="0 0 0.02">
           <joint name="hand_f1_prox" class="sdh_prox"/>
           <geom name="f1_prox_geom" class="sdh_link" type="box" size="0.01 0.012 0.04325" pos="0 0 0.04325" mass="0.12"/>
+          <!-- proximal tactile pad on the inner face, rows 4..7 of the finger's grid -->
+          <site name="f1_prox_pad" pos="0.010 0 0.045" quat="0 0.70710678 0 0.70710678" size="0.002" group="5"/>
+          <site name="f1_tx_4_0" class="ptaxel" pos="0.0100 0.0090 0.010125"/>
+          <site name="f1_tx_4_1" class="ptaxel" pos="0.0100 0.0000 0.010125"/>
+          <site name="f1_tx_4_2" class="ptaxel" pos="0.0100 -0.0090 0.010125"/>
+          <site name="f1_tx_5_0" class="ptaxel" pos="0.0100 0.0090 0.032875"/>
+          <site name="f1_tx_5_1" class="ptaxel" pos="0.0100 0.0000 0.032875"/>
+          <site name="f1_tx_5_2" class="ptaxel" pos="0.0100 -0.0090 0.032875"/>
+          <site name="f1_tx_6_0" class="ptaxel" pos="0.0100 0.0090 0.055625"/>
+          <site name="f1_tx_6_1" class="ptaxel" pos="0.0100 0.0000 0.055625"/>
+          <site name="f1_tx_6_2" class="ptaxel" pos="0.0100 -0.0090 0.055625"/>
+          <site name="f1_tx_7_0" class="ptaxel" pos="0.0100 0.0090 0.078375"/>
+          <site name="f1_tx_7_1" class="ptaxel" pos="0.0100 0.0000 0.078375"/>
+          <site name="f1_tx_7_2" class="ptaxel" pos="0.0100 -0.0090 0.078375"/>
           <body name="f1_dist" pos="0 0 0.0865">
             <joint name="hand_f1_dist" class="sdh_dist"/>
             <geom name="f1_dist_geom" class="sdh_tip" type="box" size="0.008 0.012 0.03425" pos="0 0 0.03425" mass="0.07"/>
@@ -94,6 +119,20 @@
         <body name="f2_prox" pos="0 0 0.02">
           <joint name="hand_f2_prox" class="sdh_prox"/>
           <geom name="f2_prox_geom" class="sdh_link" type="box" size="0.01 0.012 0.04325" pos="0 0 0.04325" mass="0.12"/>
+          <!-- proximal tactile pad on the inner face, rows 4..7 of the finger's grid -->
+          <site name="f2_prox_pad" pos="0.010 0 0.045" quat="0 0.70710678 0 0.70710678" size="0.002" group="5"/>
+          <site name="f2_tx_4_0" class="ptaxel" pos="0.0100 0.0090 0.010125"/>
+          <site name="f2_tx_4_1" class="ptaxel" pos="0.0100 0.0000 0.010125"/>
+          <site name="f2_tx_4_2" class="ptaxel" pos="0.0100 -0.0090 0.010125"/>
+          <site name="f2_tx_5_0" class="ptaxel" pos="0.0100 0.0090 0.032875"/>
+          <site name="f2_tx_5_1" class="ptaxel" pos="0.0100 0.0000 0.032875"/>
+          <site name="f2_tx_5_2" class="ptaxel" pos="0.0100 -0.0090 0.032875"/>
+          <site name="f2_tx_6_0" class="ptaxel" pos="0.0100 0.0090 0.055625"/>
+          <site name="f2_tx_6_1" class="ptaxel" pos="0.0100 0.0000 0.055625"/>
+          <site name="f2_tx_6_2" class="ptaxel" pos="0.0100 -0.0090 0.055625"/>
+          <site name="f2_tx_7_0" class="ptaxel" pos="0.0100 0.0090 0.078375"/>
+          <site name="f2_tx_7_1" class="ptaxel" pos="0.0100 0.0000 0.078375"/>
+          <site name="f2_tx_7_2" class="ptaxel" pos="0.0100 -0.0090 0.078375"/>
           <body name="f2_dist" pos="0 0 0.0865">
             <joint name="hand_f2_dist" class="sdh_dist"/>
             <geom name="f2_dist_geom" class="sdh_tip" type="box" size="0.008 0.012 0.03425" pos="0 0 0.03425" mass="0.07"/>
@@ -120,6 +159,20 @@
         <body name="f3_prox" pos="0 0 0.02">
           <joint name="hand_f3_prox" class="sdh_prox"/>
           <geom name="f3_prox_geom" class="sdh_link" type="box" size="0.01 0.012 0.04325" pos="0 0 0.04325" mass="0.12"/>
+          <!-- proximal tactile pad on the inner face, rows 4..7 of the finger's grid -->
+          <site name="f3_prox_pad" pos="0.010 0 0.045" quat="0 0.70710678 0 0.70710678" size="0.002" group="5"/>
+          <site name="f3_tx_4_0" class="ptaxel" pos="0.0100 0.0090 0.010125"/>
+          <site name="f3_tx_4_1" class="ptaxel" pos="0.0100 0.0000 0.010125"/>
+          <site name="f3_tx_4_2" class="ptaxel" pos="0.0100 -0.0090 0.010125"/>
+          <site name="f3_tx_5_0" class="ptaxel" pos="0.0100 0.0090 0.032875"/>
+          <site name="f3_tx_5_1" class="ptaxel" pos="0.0100 0.0000 0.032875"/>
+          <site name="f3_tx_5_2" class="ptaxel" pos="0.0100 -0.0090 0.032875"/>
+          <site name="f3_tx_6_0" class="ptaxel" pos="0.0100 0.0090 0.055625"/>
+          <site name="f3_tx_6_1" class="ptaxel" pos="0.0100 0.0000 0.055625"/>
+          <site name="f3_tx_6_2" class="ptaxel" pos="0.0100 -0.0090 0.055625"/>
+          <site name="f3_tx_7_0" class="ptaxel" pos="0.0100 0.0090 0.078375"/>
+          <site name="f3_tx_7_1" class="ptaxel" pos="0.0100 0.0000 0.078375"/>
+          <site name="f3_tx_7_2" class="ptaxel" pos="0.0100 -0.0090 0.078375"/>
           <body name="f3_dist" pos="0 0 0.0865">
             <joint name="hand_f3_dist" class="sdh_dist"/>
             <geom name="f3_dist_geom" class="sdh_tip" type="box" size="0.008 0.012 0.03425" pos="0 0 0.03425" mass="0.07"/>
@@ -177,6 +230,18 @@
     <touch name="f1_tx_3_0" site="f1_tx_3_0"/>
     <touch name="f1_tx_3_1" site="f1_tx_3_1"/>
     <touch name="f1_tx_3_2" site="f1_tx_3_2"/>
+    <touch name="f1_tx_4_0" site="f1_tx_4_0"/>
+    <touch name="f1_tx_4_1" site="f1_tx_4_1"/>
+    <touch name="f1_tx_4_2" site="f1_tx_4_2"/>
+    <touch name="f1_tx_5_0" site="f1_tx_5_0"/>
+    <touch name="f1_tx_5_1" site="f1_tx_5_1"/>
+    <touch name="f1_tx_5_2" site="f1_tx_5_2"/>
+    <touch name="f1_tx_6_0" site="f1_tx_6_0"/>
+    <touch name="f1_tx_6_1" site="f1_tx_6_1"/>
+    <touch name="f1_tx_6_2" site="f1_tx_6_2"/>
+    <touch name="f1_tx_7_0" site="f1_tx_7_0"/>
+    <touch name="f1_tx_7_1" site="f1_tx_7_1"/>
+    <touch name="f1_tx_7_2" site="f1_tx_7_2"/>
     <touch name="f2_tx_0_0" site="f2_tx_0_0"/>
     <touch name="f2_tx_0_1" site="f2_tx_0_1"/>
     <touch name="f2_tx_0_2" site="f2_tx_0_2"/>
@@ -189,6 +254,18 @@
     <touch name="f2_tx_3_0" site="f2_tx_3_0"/>
     <touch name="f2_tx_3_1" site="f2_tx_3_1"/>
     <touch name="f2_tx_3_2" site="f2_tx_3_2"/>
+    <touch name="f2_tx_4_0" site="f2_tx_4_0"/>
+    <touch name="f2_tx_4_1" site="f2_tx_4_1"/>
+    <touch name="f2_tx_4_2" site="f2_tx_4_2"/>
+    <touch name="f2_tx_5_0" site="f2_tx_5_0"/>
+    <touch name="f2_tx_5_1" site="f2_tx_5_1"/>
+    <touch name="f2_tx_5_2" site="f2_tx_5_2"/>
+    <touch name="f2_tx_6_0" site="f2_tx_6_0"/>
+    <touch name="f2_tx_6_1" site="f2_tx_6_1"/>
+    <touch name="f2_tx_6_2" site="f2_tx_6_2"/>
+    <touch name="f2_tx_7_0" site="f2_tx_7_0"/>
+    <touch name="f2_tx_7_1" site="f2_tx_7_1"/>
+    <touch name="f2_tx_7_2" site="f2_tx_7_2"/>
     <touch name="f3_tx_0_0" site="f3_tx_0_0"/>
     <touch name="f3_tx_0_1" site="f3_tx_0_1"/>
     <touch name="f3_tx_0_2" site="f3_tx_0_2"/>
@@ -201,5 +278,17 @@
     <touch name="f3_tx_3_0" site="f3_tx_3_0"/>
     <touch name="f3_tx_3_1" site="f3_tx_3_1"/>
     <touch name="f3_tx_3_2" site="f3_tx_3_2"/>
+    <touch name="f3_tx_4_0" site="f3_tx_4_0"/>
+    <touch name="f3_tx_4_1" site="f3_tx_4_1"/>
+    <touch name="f3_tx_4_2" site="f3_tx_4_2"/>
+    <touch name="f3_tx_5_0" site="f3_tx_5_0"/>
+    <touch name="f3_tx_5_1" site="f3_tx_5_1"/>
+    <touch name="f3_tx_5_2" site="f3_tx_5_2"/>
+    <touch name="f3_tx_6_0" site="f3_tx_6_0"/>
+    <touch name="f3_tx_6_1" site="f3_tx_6_1"/>
+    <touch name="f3_tx_6_2" site="f3_tx_6_2"/>
+    <touch name="f3_tx_7_0" site="f3_tx_7_0"/>
+    <touch name="f3_tx_7_1" site="f3_tx_7_1"/>
+    <touch name="f3_tx_7_2" site="f3_tx_7_2"/>
   </sensor>
 </mujoco>

@@ -1,26 +1,36 @@
 # yaml-language-server: $schema=task.schema.json
 task: empty_box
 description: >-
-  Take every object out of a box (Fig. 3.24): look into the box, pick the object perception chose and
-  put it down outside, and look again, until perception reports no object left.
+  Take every object out of a box (Fig. 3.24): an approach vector into the box by one of Sec. 3.4.3's
+  strategies, pick the object there and put it down outside, and again, until the strategy finds no object
+  left (vision: no cluster; exploration: a whole sweep without a contact; random never ends by itself: a
+  supervisor stops it, or max_attempts).
 inputs:
   box_min: {type: position, doc: "lower corner of the box's inside (base frame, m): its floor"}
   box_max: {type: position, doc: "upper corner: the walls' top, and a little over it"}
   place_approach: {type: pose, doc: "hand pose above where the objects go, clear of the box"}
   walls: {type: list, default: [], doc: "the box's walls as transport obstacles ({type: box, center, half_size})"}
-  pick: {type: string, default: random, doc: "which object first: random | nearest | largest | highest"}
-  seed: {type: integer, default: 0, doc: "seed of a random pick"}
+  strategy: {type: string, default: vision, doc: "approach vectors (Sec. 3.4.3): vision | random | exploration"}
+  pick: {type: string, default: random, doc: "vision: which object first: random | nearest | largest | highest"}
+  seed: {type: integer, default: 0, doc: "seed of the random draws"}
   over_z: {type: number, default: 0.0,
-           doc: "approach with the fingertips no lower than this (base z, m): the walls' top and a margin"}
+           doc: "approach with the fingertips no lower than this (base z, m): the walls' top and a margin;
+                 the blind strategies start their approaches there"}
+  floor_z: {type: any, default: null, doc: "the box floor's height (base z, m); exploration needs it"}
+  error: {type: string, default: none, doc: "the chapter's approach error added: none | sec_3_4_1 | sec_3_4_2"}
+  max_attempts: {type: integer, default: 16,
+                 doc: "approach vectors before the plan fails (vision: five objects and room for failed
+                       attempts; the chapter's blind strategies averaged 30 attempts for five objects)"}
 outcomes: [success, failure]
 start: look
 nodes:
   - id: look
-    primitive: detect_objects
-    max_visits: 16  # five objects, and room for failed attempts; then the plan fails
+    primitive: approach_vector
+    max_visits: $inputs.max_attempts
     # the waypoint 20 cm over the approach keeps the fingertips above the walls on the way in and out
-    params: {bounds_min: $inputs.box_min, bounds_max: $inputs.box_max, pick: $inputs.pick, seed: $inputs.seed,
-             above_m: 0.2, over_z_m: $inputs.over_z}
+    params: {strategy: $inputs.strategy, bounds_min: $inputs.box_min, bounds_max: $inputs.box_max,
+             pick: $inputs.pick, seed: $inputs.seed, above_m: 0.2, top_m: $inputs.over_z,
+             floor_z_m: $inputs.floor_z, error: $inputs.error, timeout_s: 300.0}
     on: {found: take_out, none_left: success, max_visits: failure, default: failure}
   - id: take_out
     task: pick_and_place

@@ -12,6 +12,9 @@ inputs:
                             end nearer a wall than the transport's default 1 cm)"}
   grasp_max_alignments: {type: integer, default: 10,
                          doc: "the grasp's alignment corrections (1 cm sideways each; in a box they may reach a wall)"}
+  grasp_preshape: {type: string, default: none,
+                   doc: "the grasp's PREGRASP_TYPE: none keeps the hand's current preshape; pinch suits a hand
+                         whose finger circle is narrower than the object (the SDH2 on the 7 cm cylinder)"}
   carry_force_threshold_n: {type: number, default: 15.0,
                             doc: "the carry's collision threshold (N, transport's FORCE_THRESHOLD): an object lifted
                                   out from among others drags on them"}
@@ -25,7 +28,7 @@ nodes:
   - id: grasp
     primitive: grasp
     params: {approach: $inputs.object_approach, pregrasp_size: 1.0,  # fully open: it fits every hand
-             max_alignments: $inputs.grasp_max_alignments}
+             pregrasp_type: $inputs.grasp_preshape, max_alignments: $inputs.grasp_max_alignments}
     on: {success: carry, no_contact: failure, default: failure}
   - id: carry
     primitive: transport

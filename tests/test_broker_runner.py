@@ -52,7 +52,8 @@ def test_pick_and_place_runs_its_nodes_in_order_with_the_inputs_bound():
     assert run.run(ex) == "success"
     assert [c[0] for c in ex.calls] == ["transport", "grasp", "transport", "place", "release"]
     assert ex.calls[0][1] == {"target": A, "waypoints": [], "obstacles": []}
-    assert ex.calls[1][1] == {"approach": A, "pregrasp_size": 1.0, "max_alignments": 10}
+    assert ex.calls[1][1] == {"approach": A, "pregrasp_size": 1.0, "max_alignments": 10,
+                              "pregrasp_type": "none"}
     assert ex.calls[2][1] == {"target": B, "waypoints": [], "obstacles": [],  # the inputs' defaults
                               "planner_clearance_m": 0.01, "force_threshold_n": 15.0}
     entered = [e.name for e in events if e.kind == "entered"]
@@ -270,15 +271,16 @@ EMPTY_BOX_INPUTS = {"box_min": [0.3, -0.15, 0.75], "box_max": [0.6, 0.15, 0.9], 
 def test_empty_box_repeats_its_pick_and_place_until_none_is_left():
     """The library's empty_box with a scripted perceptual primitive: three objects, one pick failing once."""
     script = {
-        "detect_objects": [_found(0.40), _found(0.45), _found(0.45), _found(0.50), NodeResult("none_left")],
+        "approach_vector": [_found(0.40), _found(0.45), _found(0.45), _found(0.50), NodeResult("none_left")],
         "grasp": [NodeResult("success"), NodeResult("no_contact")],
     }
     ex = ScriptedExecutor(**script)
     events = []
     run = PlanRun(library_task("empty_box"), tasks.Library(), EMPTY_BOX_INPUTS, on_event=events.append)
     assert run.run(ex) == "success"
-    looks = [p for name, p in ex.calls if name == "detect_objects"]
+    looks = [p for name, p in ex.calls if name == "approach_vector"]
     assert len(looks) == 5 and all(p["bounds_min"] == EMPTY_BOX_INPUTS["box_min"] for p in looks)
+    assert {(p["strategy"], p["error"]) for p in looks} == {("vision", "none")}  # the inputs' defaults
     # each pick goes to the object the latest look found, and the failed one is looked at again
     to_objects = [p["target"][0] for name, p in ex.calls if name == "transport" and p["target"] != B]
     assert to_objects == [0.40, 0.45, 0.45, 0.50]
@@ -287,19 +289,25 @@ def test_empty_box_repeats_its_pick_and_place_until_none_is_left():
     # the failed pick: the hand opens, backs off straight up and out of the camera's view, then looks again
     names = [name for name, _ in ex.calls]
     failed = names.index("grasp", names.index("grasp") + 1)
-    assert names[failed + 1:failed + 5] == ["release", "explore", "transport", "detect_objects"]
+    assert names[failed + 1:failed + 5] == ["release", "explore", "transport", "approach_vector"]
     assert ex.calls[failed + 2][1]["direction"] == [0, 0, 1] and ex.calls[failed + 3][1]["target"] == B
     assert [e.name for e in events if e.kind == "outcome"][-1] == "success"
 
 
 def test_a_loop_past_max_visits_ends_by_its_edge():
-    ex = ScriptedExecutor(detect_objects=[_found(0.4)] * 30, grasp=[NodeResult("no_contact")] * 30)
+    ex = ScriptedExecutor(approach_vector=[_found(0.4)] * 30, grasp=[NodeResult("no_contact")] * 30)
     events = []
     run = PlanRun(library_task("empty_box"), tasks.Library(), EMPTY_BOX_INPUTS, on_event=events.append)
     assert run.run(ex) == "failure"
-    assert sum(1 for name, _ in ex.calls if name == "detect_objects") == 16
+    assert sum(1 for name, _ in ex.calls if name == "approach_vector") == 16
     stop = [e for e in events if e.kind == "event" and e.name == "max_visits"]
     assert stop and "look entered 17 times (max 16)" in stop[0].detail
+    # a blind strategy, given more attempts
+    ex = ScriptedExecutor(approach_vector=[_found(0.4)] * 40, grasp=[NodeResult("no_contact")] * 40)
+    inputs = {**EMPTY_BOX_INPUTS, "strategy": "random", "max_attempts": 30, "over_z": 0.9}
+    assert PlanRun(library_task("empty_box"), tasks.Library(), inputs).run(ex) == "failure"
+    looks = [p for name, p in ex.calls if name == "approach_vector"]
+    assert len(looks) == 30 and looks[0]["strategy"] == "random" and looks[0]["top_m"] == 0.9
     # max_visits is an event like the others: a node with the bound must route it
     doc = {
         "task": "t",
@@ -323,3 +331,42 @@ def test_a_loop_past_max_visits_ends_by_its_edge():
     assert [str(i) for i in issues] == [
         "t.yaml:node a:on: events ['max_visits'] go nowhere: give each a next node, or add 'default'"
     ]
+
+
+def _looping(max_visits, inputs) -> dict:
+    """A task whose one node loops on contact, bounded by ``max_visits``."""
+    return {"task": "t", "inputs": inputs, "outcomes": ["done", "stopped"],
+            "nodes": [{"id": "a", "primitive": "explore", "max_visits": max_visits,
+                       "on": {"contact": "a", "max_visits": "stopped", "default": "done"}}]}
+
+
+def test_max_visits_may_come_from_an_integer_input():
+    doc = _looping("$inputs.tries", {"tries": {"type": "integer", "default": 2}})
+    task = tasks.task_from_doc(doc, "t.yaml")
+    assert tasks.validate(task, tasks.Library(), local_vocabularies()) == []
+    for bound, expected in ((None, 2), (5, 5)):
+        ex = ScriptedExecutor(explore=[NodeResult("contact")] * 10)
+        inputs = {} if bound is None else {"tries": bound}
+        assert PlanRun(task, tasks.Library(), inputs).run(ex) == "stopped"
+        assert len(ex.calls) == expected
+    # a bad value at run time is the plan's error, naming the node and the value
+    run = PlanRun(task, tasks.Library(), {"tries": 0})
+    with pytest.raises(PlanError, match=r"node 'a': max_visits = \$inputs.tries = 0: not an integer >= 1"):
+        run.run(ScriptedExecutor(explore=[NodeResult("contact")]))
+
+
+@pytest.mark.parametrize("inputs, why", [
+    ({}, "'$inputs.tries': no input 'tries'; inputs: []"),
+    ({"tries": {"type": "number", "default": 2.0}},
+     "'$inputs.tries': input 'tries' is a number, not an integer"),
+    ({"tries": {"type": "integer", "default": 0}}, "'$inputs.tries': the default 0 is not >= 1"),
+])
+def test_max_visits_from_an_input_is_checked(inputs, why):
+    task = tasks.task_from_doc(_looping("$inputs.tries", inputs), "t.yaml")
+    issues = [str(i) for i in tasks.validate(task, tasks.Library(), local_vocabularies())]
+    assert issues == [f"t.yaml:node a:max_visits: {why}"]
+
+
+def test_max_visits_must_be_a_number_or_an_input_reference():
+    with pytest.raises(tasks.TaskError, match="max_visits"):
+        tasks.task_from_doc(_looping("$nodes.a.outputs.n", {}), "t.yaml")

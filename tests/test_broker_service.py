@@ -43,7 +43,7 @@ INPUTS = ["--input", f"object_approach={json.dumps(A)}", "--input", f"place_appr
 class FakeExecutor:
     """An executor's queryables, answering from a script: {primitive: deque of (event, delay_s[, outputs])}.
 
-    Its ``detect_objects`` is the scripted fake perceptual primitive of the empty_box test."""
+    Its ``approach_vector`` is the scripted fake perceptual primitive of the empty_box test."""
 
     def __init__(self, session, side: str = "right", embodiment: str = ""):
         self.session, self.side = session, side
@@ -352,7 +352,7 @@ def test_empty_box_loops_until_the_perceptual_primitive_reports_none_left(cell):
     endpoint, _, fake, _, _ = cell
     found = [("found", 0.0, {"approach": [x, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0], "approach_waypoints": [],
                              "carry_waypoints": [], "count": 3}) for x in (0.40, 0.45, 0.55)]
-    fake.script["detect_objects"] = deque([*found, ("none_left", 0.0)])
+    fake.script["approach_vector"] = deque([*found, ("none_left", 0.0)])
     inputs = ["--input", "box_min=[0.3,-0.15,0.75]", "--input", "box_max=[0.6,0.15,0.9]",
               "--input", f"place_approach={json.dumps(B)}"]
     done = mp(endpoint, "submit", "plans/empty_box.yaml", "--embodiment", "torso/right", *inputs, "--wait")
@@ -361,8 +361,8 @@ def test_empty_box_loops_until_the_perceptual_primitive_reports_none_left(cell):
     st = json.loads(mp(endpoint, "status", plan_id, "--json").stdout)[0]
     assert (st["status"], st["outcome"]) == ("done", "success"), st
     calls = [p for p, _ in fake.calls]
-    assert calls == ["detect_objects", *["transport", "grasp", "transport", "place", "release",
-                                         "detect_objects"] * 3]
+    assert calls == ["approach_vector", *["transport", "grasp", "transport", "place", "release",
+                                          "approach_vector"] * 3]
     grasped_at = [q["target"][0] for p, q in fake.calls if p == "transport" and q["target"] != B]
     assert grasped_at == [0.40, 0.45, 0.55]
     looks = [e for e in st["events"] if e["kind"] == "entered" and e["name"] == "look"]

@@ -189,12 +189,32 @@ def test_vision_strategy_with_the_chapters_error_stays_within_its_ranges():
             assert out.event == "found", out.message
             dp, dr = np.array(out.outputs["error_m"]), np.array(out.outputs["error_rad"])
             assert np.all(np.abs(dp) <= dp_max) and np.all(np.abs(dr) <= dr_max + 1e-12)
-            exact = np.array([0.5, 0.0, 0.82]) - quat_to_rot(out.outputs["approach"][3:])[:, 2] * (
-                FINGERTIP_M["barrett"] + 0.015)
+            # the error is the approach pose's own: its position moved by dp, its frame turned by dr
+            exact = np.array([0.5, 0.0, 0.82 + FINGERTIP_M["barrett"] + 0.015])
             assert np.allclose(np.array(out.outputs["approach"][:3]) - dp, exact, atol=1e-9)
+            turned = quat_to_rot(out.outputs["approach"][3:])
+            tilt = math.acos(np.clip(-turned[2, 2], -1.0, 1.0))  # off pointing straight down
+            assert tilt <= np.linalg.norm(dr) + 1e-9
     none = run(ApproachVector, {"strategy": "vision"}, ScriptedPort(DetectReply(stamp_ns=1)))[0].outcome
     assert none.event == "none_left"
-    with pytest.raises(ParamError, match="strategy = 'exploration'"):
+    with pytest.raises(ParamError, match="floor_z_m = None: strategy 'exploration' needs"):
         reg = Registry()
         reg.register(ApproachVector)
         reg.create("approach_vector", {"strategy": "exploration"}, InProcessCell("empty").embodiment("right"))
+
+
+def test_an_elongated_object_is_always_approached_across_its_narrow_side():
+    """A flat sponge is held closing across it: perception's first approach, whatever the random draw; a
+    round footprint leaves the draw both."""
+    cell = InProcessCell("empty")
+
+    def hand_x_of(extent, seed):
+        c = dataclasses.replace(cluster(0.5, 0.0, 0.79), extent=extent)
+        port = ScriptedPort(DetectReply(stamp_ns=1 + seed, clusters=(c,)))
+        out = run_in(cell, DetectObjects, {"pick": "random", "seed": seed}, port)[0].outcome
+        assert out.event == "found", out.message
+        return tuple(np.round(np.abs(quat_to_rot(out.outputs["approach"][3:])[:2, 0]), 6))
+
+    first = tuple(np.round(np.abs(quat_to_rot(cluster(0.5, 0.0, 0.79).approaches[0][3:])[:2, 0]), 6))
+    assert {hand_x_of((0.09, 0.06, 0.03), seed) for seed in range(6)} == {first}
+    assert len({hand_x_of((0.06, 0.06, 0.06), seed) for seed in range(6)}) == 2

@@ -512,12 +512,20 @@ def hand_over_cap(c: Cell) -> None:
     assert np.linalg.norm(reached - grasp) < 0.003, f"hand at {reached}, not at {grasp}"
 
 
-@pytest.mark.parametrize("bottle", ["held_bottle_1", "held_bottle_2", "held_bottle_5"])
+#: Bottle 2 over Zenoh ended ``cap_lost`` (4 losses in a row) in CI on 2026-12-13 and once before, and passed
+#: 4 of 4 runs here since; in process it passes from 8 perturbed starts (+-1, +-2 mm, 0 or 7 idle ticks). The
+#: failure message now says where the last loss happened and how far the re-centring moved the hand.
+UNSTABLE_BOTTLE_2 = pytest.mark.unstable
+
+
+@pytest.mark.parametrize("bottle", ["held_bottle_1",
+                                    pytest.param("held_bottle_2", marks=UNSTABLE_BOTTLE_2),
+                                    "held_bottle_5"])
 def test_unscrew_removes_the_cap(cell, bottle):
     cell.reset(bottle)
     hand_over_cap(cell)
     result = cell.run("unscrew", timeout_s=200.0)
-    assert result.event == "success", result.message
+    assert result.event == "success", f"{result.message}; outputs {result.outputs_json}"
     _, cap = cap_of(cell)
     assert cap.free and cap.rise_m > REMOVED_RISE_M, cap
     outputs = json.loads(result.outputs_json)
@@ -533,6 +541,11 @@ PLACE_SHIFT_M = {"right": (0.0, 0.15, 0.0), "left": (0.0, -0.15, 0.0), "arm": (0
 PLACE_TOL_M = 0.02  # the object stands this close to B (m, in the table plane)
 #: The cylinder's scenario seed per side: on that hand's half of the table
 CYLINDER_SEED = {"right": 0, "left": 3, "arm": 0}
+#: The plan's ``grasp_preshape`` per side (others: the plan's default, the hand's own preshape).  The SDH2's
+#: finger circle (5.2 cm across inside) is narrower than the 7 cm cylinder: closed from its cylindrical
+#: preshape, the thumb and the two fingers rest unevenly on the rim and push the cylinder off; the pinch
+#: (F1 and F3 opposed) clamps the rim between them, its middle (FINGERS_CENTRE) over the cylinder's axis.
+GRASP_PRESHAPE = {"left": "pinch"}
 
 
 def pick_and_place_a_to_b(cell: Cell) -> None:
@@ -540,7 +553,9 @@ def pick_and_place_a_to_b(cell: Cell) -> None:
     vocabulary, walked node by node over the bus; the cylinder ends standing at B."""
     cell.reset("grasp_cylinder", seed=CYLINDER_SEED[cell.side])
     a = cell.object_pose()
-    approach = top_approach(cell, "grasp_cylinder")
+    preshape = GRASP_PRESHAPE.get(cell.side)
+    centre = FINGERS_CENTRE[(KIND_OF_SIDE[cell.side], preshape)] if preshape else (0.0, 0.0)
+    approach = top_approach(cell, "grasp_cylinder", offset_m=-centre[0])
     above = [*(np.array(approach[:3]) + [0, 0, ABOVE_M]), *approach[3:]]
     shift = PLACE_SHIFT_M[cell.side]
     place = [*(np.array(approach[:3]) + shift + [0, 0, 0.02]), *approach[3:]]
@@ -550,6 +565,8 @@ def pick_and_place_a_to_b(cell: Cell) -> None:
             "--input", f"place_approach={json.dumps(place)}",
             "--input", f"approach_waypoints={json.dumps([above])}",
             "--input", f"carry_waypoints={json.dumps([above])}"]
+    if preshape:
+        args += ["--input", f"grasp_preshape={preshape}"]
     out = subprocess.run([sys.executable, "-m", "common.cli", *args], cwd=ROOT, env=env, capture_output=True,
                          text=True, timeout=1200)
     assert out.returncode == 0, out.stdout + out.stderr
@@ -572,4 +589,12 @@ def test_the_same_pick_and_place_plan_moves_the_cylinder_on_the_panda(tmp_path):
     (tmp_path / "logs").mkdir()
     (tmp_path / "runs").mkdir()
     with running_cell("arm", tmp_path / "logs", tmp_path / "runs", robot="panda") as c:
+        pick_and_place_a_to_b(c)
+
+
+def test_the_same_pick_and_place_plan_moves_the_cylinder_on_the_left_arm(tmp_path):
+    """The unchanged plans/pick_and_place.yaml on torso/left, the SDH2-like hand, with its pinch preshape."""
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "runs").mkdir()
+    with running_cell("left", tmp_path / "logs", tmp_path / "runs") as c:
         pick_and_place_a_to_b(c)

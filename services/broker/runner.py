@@ -128,6 +128,20 @@ class PlanRun:
 
     # -------------------------------------------------------------- values
 
+    def _max_visits(self, node, frame: Mapping[str, Any], task: Task) -> int | None:
+        """The node's visit bound, its input resolved.
+
+        Raises:
+            PlanError: the input's value is not an integer >= 1.
+        """
+        if not isinstance(node.max_visits, str):
+            return node.max_visits
+        value = self.resolve({"max_visits": node.max_visits}, frame, task)["max_visits"]
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise PlanError(f"{task.name}: node {node.id!r}: max_visits = {node.max_visits} = {value!r}: "
+                            "not an integer >= 1")
+        return value
+
     def resolve(self, params: Mapping[str, Any], frame: Mapping[str, Any], task: Task) -> dict[str, Any]:
         """The node's parameters with every reference replaced by its value.
 
@@ -177,12 +191,9 @@ class PlanRun:
         node = task.node(frame["node"])
         visits = frame.setdefault("visits", {})
         visits[node.id] = visits.get(node.id, 0) + 1
-        if node.max_visits is not None and visits[node.id] > node.max_visits:
-            self._emit(
-                "event",
-                MAX_VISITS_EVENT,
-                f"{node.id} entered {visits[node.id]} times (max {node.max_visits})",
-            )
+        limit = self._max_visits(node, frame, task)
+        if limit is not None and visits[node.id] > limit:
+            self._emit("event", MAX_VISITS_EVENT, f"{node.id} entered {visits[node.id]} times (max {limit})")
             return self._follow(MAX_VISITS_EVENT)
         params = self.resolve(node.params, frame, task)
         if node.task is not None:

@@ -19,6 +19,10 @@ runs the command modes:
 
 In every moving phase ``r`` may lead the measured closure by at most a bounded
 amount, so that a finger stopped by an object never winds its reference up.
+
+A finger's tactile reading covers all its pads: the SDH2 publishes each finger as one grid, its
+fingertip rows then its proximal rows (:class:`services.hand.hands.Pad`), so ``force_n``, ``in_contact``
+and ``centroid`` of its :class:`FingerState` count a contact on either phalanx.
 """
 
 from __future__ import annotations
@@ -138,6 +142,7 @@ class HandDriver:
         self._dt_s = 0.0
         self._q_act = np.zeros(self.layout.n_act)
         self._index_cache: tuple[tuple[str, ...], np.ndarray, dict[str, int]] | None = None
+        self._index_shapes: tuple[tuple[int, int], ...] = ()
 
     def _spread_q(self) -> float:
         """Measured spread (rotation) joint, rad; 0 for a hand without one (the parallel gripper)."""
@@ -299,7 +304,8 @@ class HandDriver:
 
     def _indices(self, hw: HandHwState) -> tuple[np.ndarray, dict[str, int]]:
         """Index of each actuated joint in ``hw.q``, and of each finger's pad in ``hw.taxels``."""
-        if self._index_cache is not None and self._index_cache[0] == (hw.joint_names + hw.pad_names):
+        if self._index_cache is not None and self._index_cache[0] == (hw.joint_names + hw.pad_names) \
+                and self._index_shapes == hw.pad_shapes:
             return self._index_cache[1], self._index_cache[2]
         pos = {n: i for i, n in enumerate(hw.joint_names)}
         missing = [j for j in self.layout.act_joints if j not in pos]
@@ -313,7 +319,13 @@ class HandDriver:
         missing = [f for f in self.fingers if f not in pads]
         if missing:
             raise ValueError(f"HandHwState.pad_names {hw.pad_names} lacks the pad of finger(s) {missing}")
+        for f in self.fingers:
+            grid, n = self.layout.pads[f], len(hw.taxels[pads[f]])
+            if n not in (len(grid.site_ids), grid.tip_taxels):
+                raise ValueError(f"HandHwState pad {hw.pad_names[pads[f]]!r}: {n} taxels, the model's "
+                                 f"finger {f} has {len(grid.site_ids)} (fingertip {grid.tip_taxels})")
         self._index_cache = (hw.joint_names + hw.pad_names, act_idx, pads)
+        self._index_shapes = hw.pad_shapes
         return act_idx, pads
 
     def _validate(self, hw: HandHwState) -> None:
@@ -410,7 +422,7 @@ class HandDriver:
         return max(recent) - min(recent) < self.params.block_motion
 
     def _finger_state(self, f: _Finger, taxels: np.ndarray, shape: tuple[int, int]) -> FingerState:
-        c = centroid(self.kin.taxels_in_hand(f.name), taxels) if f.in_contact else None
+        c = centroid(self.kin.taxels_in_hand(f.name, len(taxels)), taxels) if f.in_contact else None
         return FingerState(
             name=f.name, blocked=f.blocked, in_contact=f.in_contact, force_n=f.force,
             centroid=tuple(float(x) for x in c) if c is not None else (0.0, 0.0, 0.0),

@@ -169,16 +169,26 @@ def kind_for_side(side: str, cell: str = "torso") -> HandKind:
 
 @dataclasses.dataclass(frozen=True)
 class Pad:
-    """One fingertip tactile pad.
+    """One finger's tactile grid: its fingertip pad, then its proximal pad if it has one (the SDH2).
+
+    The sim publishes a finger's pads as one grid, rows concatenated (the SDH2: 8 x 3, rows 0-3 the
+    distal link from its joint to the tip, rows 4-7 the proximal link from its joint to the distal
+    joint); a source that sends the fingertip rows only is read as such.
 
     Attributes:
         finger: finger name (``f1`` ...).
-        shape: (rows, cols) of the taxel grid.
+        shape: (rows, cols) of the whole taxel grid.
         site_ids: (rows*cols,) taxel site ids, row-major.
+        tip_taxels: how many of them, from the first, are the fingertip pad's.
     """
     finger: str
     shape: tuple[int, int]
     site_ids: tuple[int, ...]
+    tip_taxels: int = 0
+
+    def __post_init__(self):
+        if self.tip_taxels == 0:
+            object.__setattr__(self, "tip_taxels", len(self.site_ids))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -274,8 +284,19 @@ def bind(model: mujoco.MjModel, side: str, expect: str | None = None) -> HandLay
         spread_act=act_of(kind.spread_joint) if kind.spread_joint is not None else None,
         finger_acts=finger_acts, finger_open=finger_open, finger_closed=finger_closed,
         joint_names=dev.joint_names, joint_qpos=dev.qpos_adr, hand_site=dev.hand_site,
-        pads={f: Pad(f, tuple(dev.pad(f).shape), tuple(dev.pad(f).site_ids)) for f in kind.fingers},
+        pads={f: _finger_grid(dev, f) for f in kind.fingers},
     )
+
+
+def _finger_grid(dev, finger: str) -> Pad:
+    """The whole taxel grid of ``finger`` (its pads' rows concatenated in the order the sim publishes)."""
+    pads = dev.finger_pads(finger)
+    cols = {p.shape[1] for p in pads}
+    if len(cols) != 1:
+        raise ValueError(f"hand {dev.side} finger {finger}: pads {[p.name for p in pads]} differ in columns")
+    rows = sum(p.shape[0] for p in pads)
+    sites = tuple(s for p in pads for s in p.site_ids)
+    return Pad(finger, (rows, cols.pop()), sites, tip_taxels=len(pads[0].site_ids))
 
 
 # ------------------------------------------------------------------ closure <-> joints

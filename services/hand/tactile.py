@@ -44,13 +44,18 @@ class TactileKinematics:
         rot = self.data.site_xmat[site].reshape(3, 3)
         return (np.asarray(world) - origin) @ rot
 
-    def taxels_in_hand(self, finger: str) -> np.ndarray:
-        """(rows*cols, 3) taxel centres of ``finger``'s pad in the hand frame (m), row-major."""
-        ids = list(self.layout.pads[finger].site_ids)
+    def taxels_in_hand(self, finger: str, count: int | None = None) -> np.ndarray:
+        """(count, 3) taxel centres of ``finger``'s grid in the hand frame (m), row-major.
+
+        Args:
+            finger: the finger.
+            count: the first ``count`` taxels (a state carrying the fingertip rows only); None = all.
+        """
+        ids = list(self.layout.pads[finger].site_ids)[:count]
         return self._to_hand(self.data.site_xpos[ids])
 
     def pad_lever(self, finger: str, act: int) -> float:
-        """Distance (m) from the axis of actuated joint ``act`` to the centre of ``finger``'s pad.
+        """Distance (m) from the axis of actuated joint ``act`` to the centre of ``finger``'s fingertip pad.
 
         A prismatic joint's force reaches the pad unchanged: its lever is 1 (the effort is in N,
         not N m), so that ``effort = lever * force`` holds for both joint types.
@@ -59,7 +64,8 @@ class TactileKinematics:
         if self.model.jnt_type[jid] == mujoco.mjtJoint.mjJNT_SLIDE:
             return 1.0
         anchor, axis = self.data.xanchor[jid], self.data.xaxis[jid]
-        centre = self.data.site_xpos[list(self.layout.pads[finger].site_ids)].mean(axis=0)
+        pad = self.layout.pads[finger]
+        centre = self.data.site_xpos[list(pad.site_ids[:pad.tip_taxels])].mean(axis=0)
         r = centre - anchor
         return float(np.linalg.norm(r - np.dot(r, axis) * axis))
 

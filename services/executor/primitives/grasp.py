@@ -43,6 +43,15 @@ PREGRASP_TYPES = ("none", *hands.PRESHAPES)
 #: ``EMPTY_CLOSE[kind] - finger_lost_margin`` met nothing (the Barrett's tips then rest on the
 #: palm rim, which its pads read as contact)
 EMPTY_CLOSE = {"barrett": 0.62, "sdh2": 0.99}
+#: the same for a preshape whose fingers meet each other before their closed position: the SDH2's pinch
+#: (F1 and F3 opposed) closes on nothing until their fingertips press each other at 0.24 (measured), which
+#: every pad reads as contact
+EMPTY_CLOSE_OF_PRESHAPE = {("sdh2", "pinch"): 0.23}
+
+
+def empty_close(hand: HandState) -> float:
+    """The closure an empty close of ``hand``'s kind and preshape reaches (:data:`EMPTY_CLOSE`)."""
+    return EMPTY_CLOSE_OF_PRESHAPE.get((hand.kind, hand.preshape), EMPTY_CLOSE.get(hand.kind, 1.0))
 
 
 class GraspEvent:
@@ -172,7 +181,7 @@ def grasping_fingers(hand: HandState) -> tuple[str, ...]:
 def lost_fingers(hand: HandState, margin: float) -> list[str]:
     """Grasping fingers that closed (nearly) as far as an empty close: they met nothing."""
     closure = finger_closures(hand)
-    limit = EMPTY_CLOSE.get(hand.kind, 1.0) - margin
+    limit = empty_close(hand) - margin
     by_name = {f.name: f for f in hand.fingers}
     return [f for f in grasping_fingers(hand) if closure[f] >= limit or not by_name[f].in_contact]
 
@@ -180,7 +189,7 @@ def lost_fingers(hand: HandState, margin: float) -> list[str]:
 def holding(hand: HandState, margin: float, min_contacts: int) -> bool:
     """The object is in the hand: enough grasping fingers in contact and stopped short of an empty close."""
     closure = finger_closures(hand)
-    limit = EMPTY_CLOSE.get(hand.kind, 1.0) - margin
+    limit = empty_close(hand) - margin
     on = [f.name for f in hand.fingers
           if f.name in grasping_fingers(hand) and f.in_contact and closure[f.name] < limit]
     return len(on) >= min_contacts

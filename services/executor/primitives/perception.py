@@ -40,6 +40,10 @@ TABLE_BOUNDS_MAX = (0.75, 0.28, 1.05)
 PICKS = ("nearest", "random", "largest", "highest")
 #: Hand yaws tried over a half turn for an approach with no room for the fingers along its hand x.
 ROOM_YAW_STEPS = 12
+#: A footprint this many times longer than wide is elongated: the fingers close across its narrow side
+#: (measured in the box: a sponge (9 x 6 x 3 cm) and a toy hammer lying flat are held closing across,
+#: never along, where the fingertips land on their top and close over them).
+ELONGATED_RATIO = 1.25
 
 
 class _Asking(Primitive):
@@ -79,13 +83,30 @@ class _Asking(Primitive):
         return self.embodiment.queries or NoQueries()
 
     def fingertip_m(self, override: float | None) -> float:
-        if override is not None:
-            return override
-        try:
-            return FINGERTIP_M[self.embodiment.hand_kind]
-        except KeyError:
-            raise ParamError(f"{self.name}: fingertip_m: no default for hand kind "
-                             f"{self.embodiment.hand_kind!r}; give it") from None
+        return kind_default(FINGERTIP_M, self.embodiment, override, f"{self.name}: fingertip_m")
+
+
+def kind_default(table, embodiment, override, where: str):
+    """``override``, or ``table``'s value for the embodiment's hand kind.
+
+    Raises:
+        ParamError: naming ``where`` (the primitive and parameter), when the kind has no default.
+    """
+    if override is not None:
+        return override
+    try:
+        return table[embodiment.hand_kind]
+    except KeyError:
+        raise ParamError(f"{where}: no default for hand kind {embodiment.hand_kind!r}; give it") from None
+
+
+def footprint_elongation(cluster: ObjectCluster) -> float:
+    """Length over width of the cluster's horizontal footprint: the extents along its two most horizontal
+    principal axes (1 for a round footprint)."""
+    axes = np.asarray(cluster.axes, dtype=float).reshape(3, 3)  # columns: the eigenvectors
+    horizontal = np.argsort(-np.linalg.norm(axes[:2, :], axis=0))[:2]
+    long_side, short_side = sorted((float(cluster.extent[j]) for j in horizontal), reverse=True)
+    return long_side / short_side if short_side > 1e-6 else math.inf
 
 
 def _pose(pos: np.ndarray, rot: np.ndarray) -> tuple[float, ...]:
@@ -231,13 +252,16 @@ class DetectObjects(_Asking):
 
         The fingers open widest along the hand x: of the approaches that leave ``finger_room_m`` inside the
         region along it (all of them on an open table; near a box's wall, those along the wall), or else
-        the roomiest turned to the hand x with the most room (near a corner), a random pick draws one, the
-        others take the one whose hand x is nearest the current (least wrist turn; x and -x close the same
-        fingers, so the sign does not count).
+        the roomiest turned to the hand x with the most room (near a corner): an elongated footprint
+        (:data:`ELONGATED_RATIO`) takes perception's first, across its narrow side, when it fits; otherwise
+        a random pick draws one, the others take the one whose hand x is nearest the current (least wrist
+        turn; x and -x close the same fingers, so the sign does not count).
         """
         rooms = [self._room(a) for a in cluster.approaches]
         fits = [a for a, r in zip(cluster.approaches, rooms, strict=True) if r >= self.params.finger_room_m]
         candidates = fits or [self._roomiest_turn(cluster.approaches[int(np.argmax(rooms))])]
+        if fits and fits[0] == cluster.approaches[0] and footprint_elongation(cluster) >= ELONGATED_RATIO:
+            return fits[0]  # perception's first approach closes the fingers across the narrow side
         if self.params.pick == "random":
             return candidates[int(rng.integers(len(candidates)))]
         x_now = quat_to_rot(tick.arm.ee_pose[3:])[:, 0]

@@ -4,8 +4,16 @@
 
 * ``random``: a top approach at a uniformly random point of the known region (the box's inside), at a
   random yaw; it never runs out (a supervisor outside the plan decides the box is empty);
-* ``vision``: the top approach of a randomly chosen cluster perception finds in the region (its first
-  approach vector); ``none_left`` when there is none.
+* ``vision``: the top approach of a randomly chosen cluster perception finds in the region: the
+  ``detect_objects`` primitive with a random ``pick`` (its approach leaves the open fingers room inside the
+  region, its fingertips no lower than ``top_m``); ``none_left`` when there is none;
+* ``exploration`` (Fig. 3.26a): blind, by touch.  Guarded moves of the :class:`Explore` primitive, one
+  leg at a time: down into the box at a corner until a contact; proprioception (the fingertips' height
+  against the known floor, ``floor_z_m``) tells an object from the floor; on the floor, the hand rises to
+  ``sweep_height_m`` and sweeps the box in rows along base x, ``row_spacing_m`` apart, until the wrist or
+  a fingertip feels a contact: an object, approached from the top over the contact point (a little past
+  it, ``lead_m``: the touching fingertip is at the object's near side).  The hand then rises back over the
+  box.  ``none_left`` after the whole trajectory without a contact.
 
 ``error`` adds the chapter's perturbation to the approach (seeded, recorded in the outputs):
 ``sec_3_4_1``: U(0, 5) cm on each axis and U(0, 15) deg about each axis; ``sec_3_4_2``: U(0, 1.5) cm on
@@ -13,126 +21,435 @@ each axis (the chapter gives the ranges of the magnitudes; each axis gets a rand
 The random draws are seeded by ``seed`` and the tick's stamp, so repeated attempts differ while a
 lockstep run repeats exactly; the seed used is an output.
 
-The third strategy of the chapter, ``exploration`` (Fig. 3.26a: guarded moves over the box), is not
-here yet: it moves the arm, and belongs in a task of explore nodes.
+The sweep stays inside the region shrunk by the open hand's half extent (``sweep_margin_m``, per hand kind),
+so that the fingers' sides do not touch the walls (a wall contact would read as an object).
 """
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import math
 
 import numpy as np
 
-from common import keys
-from common.geometry import axis_angle, down_rotation, quat_to_rot
-from common.messages import DetectReply, DetectRequest
-from services.executor.primitive import BaseEvent, Commands, Outcome, Tick, param
-from services.executor.primitives.basic import BASE_EVENTS
+from common.geometry import axis_angle, down_rotation, quat_to_rot, yaw_of
+from services.executor.primitive import (
+    STOP,
+    BaseEvent,
+    Commands,
+    CommonParams,
+    Outcome,
+    ParamError,
+    Primitive,
+    Tick,
+    make_params,
+    param,
+)
+from services.executor.primitives.basic import BASE_EVENTS, Explore, ExploreParams
 from services.executor.primitives.perception import (
+    FINGERTIP_M,
+    PICKS,
     TABLE_BOUNDS_MAX,
     TABLE_BOUNDS_MIN,
-    _Asking,
+    DetectObjects,
+    DetectObjectsParams,
     _bounds_doc,
     _pose,
     check_bounds,
+    kind_default,
 )
 
-STRATEGIES = ("random", "vision")
+STRATEGIES = ("random", "vision", "exploration")
 #: name -> (position error range per axis m, rotation error range per axis rad)
 ERRORS = {"none": (0.0, 0.0), "sec_3_4_1": (0.05, math.radians(15.0)), "sec_3_4_2": (0.015, 0.0)}
 
 
 @dataclasses.dataclass(frozen=True)
 class ApproachVectorParams:
-    strategy: str = param("vision", choices=STRATEGIES, doc="random | vision (Sec. 3.4.3)")
+    strategy: str = param("vision", choices=STRATEGIES, doc="random | vision | exploration (Sec. 3.4.3)")
     bounds_min: tuple[float, ...] = param(TABLE_BOUNDS_MIN, unit="m", length=3, lo=-5.0, hi=5.0,
                                           doc=_bounds_doc("lower"))
     bounds_max: tuple[float, ...] = param(TABLE_BOUNDS_MAX, unit="m", length=3, lo=-5.0, hi=5.0,
                                           doc=_bounds_doc("upper"))
-    random_top_m: float | None = param(None, unit="m", lo=-5.0, hi=5.0,
-                                       doc="random: the height the fingertips start at; None: bounds_max z")
+    top_m: float | None = param(None, unit="m", lo=-5.0, hi=5.0,
+                                doc="random, exploration: the height (base z) of the approach's fingertips, "
+                                    "over the walls (None: bounds_max z); vision: the lowest it may be "
+                                    "(None: no floor)")
     error: str = param("none", choices=tuple(ERRORS), doc="the chapter's approach error added (see module)")
     seed: int = param(0, lo=0, hi=2**31 - 1, doc="seed of the draws (with the tick's stamp)")
+    pick: str = param("random", choices=PICKS,
+                      doc="vision: which cluster (the chapter's: random; see detect_objects' pick)")
     min_points: int = param(30, lo=1, hi=100_000, doc="vision: clusters with fewer points are not objects")
+    finger_room_m: float = param(0.06, unit="m", lo=0.0, hi=0.5,
+                                 doc="vision: room wanted along the hand x at the approach (detect_objects')")
     clearance_m: float = param(0.015, unit="m", lo=0.0, hi=0.3, doc="fingertips this far above the object")
     above_m: float = param(0.08, unit="m", lo=0.0, hi=0.5, doc="the waypoint above the approach")
     fingertip_m: float | None = param(None, unit="m", lo=0.0, hi=0.5,
                                       doc="fingertips past the hand frame; None: the hand kind's")
     query_timeout_s: float = param(10.0, unit="s", lo=0.1, hi=120.0, doc="wall seconds for the answer")
+    floor_z_m: float | None = param(None, unit="m", lo=-5.0, hi=5.0,
+                                    doc="exploration: the box floor's height (base z), known (Sec. 3.4.3)")
+    object_height_m: float = param(0.01, unit="m", lo=0.001, hi=0.2,
+                                   doc="exploration: fingertips stopped this far over the floor touch an "
+                                       "object")
+    sweep_height_m: float = param(0.02, unit="m", lo=0.005, hi=0.3,
+                                  doc="exploration: the fingertips' height over the floor while sweeping")
+    row_spacing_m: float = param(0.03, unit="m", lo=0.005, hi=0.5, doc="exploration: distance between rows")
+    sweep_margin_m: tuple[float, ...] | None = param(
+        None, unit="m", length=2, lo=0.0, hi=0.5,
+        doc="exploration: the hand's half extent (hand x, y) kept from the region's sides; None: the open "
+            "fingertips' reach and 1 cm")
+    explore_speed_m_s: float = param(0.02, unit="m/s", lo=0.001, hi=0.1,
+                                     doc="exploration: guarded-move speed")
+    explore_force_n: float = param(3.0, unit="N", lo=0.2, hi=50.0,
+                                   doc="exploration: wrist |F| that is a contact (explore's "
+                                       "CONTACT_THRESHOLD)")
+    explore_tactile_n: float = param(0.5, unit="N", lo=0.01, hi=50.0,
+                                     doc="exploration: a fingertip pad force above this is a contact")
+    lead_m: float = param(0.02, unit="m", lo=0.0, hi=0.2,
+                          doc="exploration: the approach this far past a sweep's contact, along the sweep")
 
     def validate(self) -> None:
         check_bounds(self.bounds_min, self.bounds_max)
+        if self.strategy != "vision" and self.top_m is not None and self.top_m < self.bounds_min[2]:
+            raise ParamError(f"approach_vector: top_m = {self.top_m} m: below the region's bottom "
+                             f"(bounds_min z {self.bounds_min[2]} m), where the {self.strategy} approaches "
+                             "start")
+        if self.strategy == "exploration" and self.floor_z_m is None:
+            raise ParamError("approach_vector: floor_z_m = None: strategy 'exploration' needs the box "
+                             "floor's height (base z, m)")
 
 
-class ApproachVector(_Asking):
+class ApproachVector(Primitive):
     """One approach vector by a strategy of Sec. 3.4.3, with the chapter's error if asked.
 
     Events: ``found`` (outputs ``approach``, ``approach_waypoints`` / ``carry_waypoints`` (``[above]``),
-    ``strategy``, ``seed`` (the one drawn with), ``error_m`` (3,), ``error_rad`` (3,)), ``none_left``
-    (vision: no cluster), ``failure`` (perception did not answer, or said why not).
+    ``strategy``, ``seed`` (the one drawn with), ``error_m`` (3,), ``error_rad`` (3,); vision adds
+    detect_objects' ``centroid``, ``extent``, ``count``; exploration ``contact_point`` and ``explored_m``),
+    ``none_left`` (vision: no cluster; exploration: a whole trajectory without a contact), ``failure``
+    (perception did not answer, or said why not; exploration found no floor).
     """
 
     name = "approach_vector"
     implementation = "approach_vector_strategies"
     Params = ApproachVectorParams
     events = (*BASE_EVENTS, "found", "none_left")
+    perceptual = True
+    # vision asks perception; exploration moves the arm and feels with the wrist and the fingertips
+    requires = ("perception", "arm_velocity", "wrist_ft", "tactile")
 
     def __init__(self, params, common, embodiment):
         super().__init__(params, common, embodiment)
-        self.fingertip = self.fingertip_m(params.fingertip_m)
+        self.fingertip = self._fingertip(params.fingertip_m)
+        self.exploration: _Exploration | None = None
+        self.vision: DetectObjects | None = None
+        self.outcome: Outcome | None = None
+        if params.strategy == "exploration":
+            self.margin = self._margin(params.sweep_margin_m)
+        if params.strategy == "vision":
+            self.vision = DetectObjects(make_params(DetectObjectsParams, self._vision_values()),
+                                        common, embodiment)
+
+    def _fingertip(self, override: float | None) -> float:
+        return kind_default(FINGERTIP_M, self.embodiment, override, "approach_vector: fingertip_m")
+
+    def _margin(self, override) -> tuple[float, float]:
+        if override is not None:
+            return float(override[0]), float(override[1])
+        rx, ry = kind_default(FINGER_REACH_M, self.embodiment, None, "approach_vector: sweep_margin_m")
+        return rx + SWEEP_CLEARANCE_M, ry + SWEEP_CLEARANCE_M
+
+    def _vision_values(self) -> dict:
+        """detect_objects' parameters for the vision strategy (the chapter's: a random pick, seeded)."""
+        p = self.params
+        return {"bounds_min": p.bounds_min, "bounds_max": p.bounds_max, "pick": p.pick, "seed": p.seed,
+                "min_points": p.min_points, "clearance_m": p.clearance_m, "above_m": p.above_m,
+                "over_z_m": 0.0 if p.top_m is None else max(p.top_m, 0.0), "finger_room_m": p.finger_room_m,
+                "fingertip_m": self.fingertip, "query_timeout_s": p.query_timeout_s}
+
+    # ------------------------------------------------------------ lifecycle
 
     def initialise(self, tick: Tick) -> Commands:
         self.draw_seed = (self.params.seed * 1_000_003 + tick.stamp_ns) % 2**31
         self.rng = np.random.default_rng(self.draw_seed)
-        return super().initialise(tick)
+        if self.params.strategy == "exploration":
+            self.exploration = _Exploration(self, tick)
+        elif self.vision is not None:
+            return self.vision.initialise(tick)
+        else:
+            self.outcome = self._random()
+        return STOP
 
-    def ask(self) -> concurrent.futures.Future:
-        p = self.params
-        if p.strategy == "random":  # nothing to ask: answered at once
-            f: concurrent.futures.Future = concurrent.futures.Future()
-            f.set_result(None)
-            return f
-        request = DetectRequest(bounds_min=tuple(p.bounds_min), bounds_max=tuple(p.bounds_max),
-                                seed=self.draw_seed)
-        return self.port.ask(keys.perception_detect(self.embodiment.cell), request, DetectReply,
-                             p.query_timeout_s)
+    def update(self, tick: Tick) -> Commands | Outcome:
+        if self.outcome is not None:
+            return self.outcome
+        if self.exploration is not None:
+            return self.exploration.update(tick)
+        result = self.vision.update(tick)
+        if isinstance(result, Outcome):
+            self.outcome = self._seen(result)
+            return self.outcome
+        return result
 
-    def decide(self, tick: Tick, answer: DetectReply | None) -> Outcome:
-        p = self.params
-        if p.strategy == "random":
-            lo, hi = np.array(p.bounds_min), np.array(p.bounds_max)
-            top = hi[2] if p.random_top_m is None else p.random_top_m
-            point = np.array([*self.rng.uniform(lo[:2], hi[:2]), top])
-            rot = down_rotation(float(self.rng.uniform(-math.pi / 2, math.pi / 2)))
-            return self._found(point, rot, "random point in the region")
-        if answer.error:
-            return Outcome(BaseEvent.FAILURE.value, f"approach_vector: perception: {answer.error}")
-        objects = [c for c in answer.clusters if c.n_points >= p.min_points and c.approaches]
-        if not objects:
-            return Outcome("none_left", f"no object in the region ({len(answer.clusters)} clusters)",
-                           measurements={"count": 0.0})
-        chosen = objects[int(self.rng.integers(len(objects)))]
-        grasp = chosen.approaches[0]
-        self.measurements["count"] = float(len(objects))
-        return self._found(np.array(grasp[:3]), quat_to_rot(grasp[3:]),
-                           f"cluster of {chosen.n_points} points at {np.round(chosen.centroid, 3).tolist()}")
+    def terminate(self, tick: Tick | None, outcome: Outcome) -> Commands:
+        if self.vision is not None:
+            self.vision.terminate(tick, outcome)
+        return STOP
 
-    def _found(self, point: np.ndarray, rot: np.ndarray, what: str) -> Outcome:
-        """The hand pose over ``point`` (3,) at rotation ``rot`` (3, 3), with the error added."""
+    # ------------------------------------------------------------ strategies
+
+    def top_z(self) -> float:
+        """The approach's fingertip height (base z, m) for the blind strategies."""
+        return float(self.params.bounds_max[2] if self.params.top_m is None else self.params.top_m)
+
+    def _random(self) -> Outcome:
+        lo, hi = np.array(self.params.bounds_min), np.array(self.params.bounds_max)
+        point = np.array([*self.rng.uniform(lo[:2], hi[:2]), self.top_z()])
+        rot = down_rotation(float(self.rng.uniform(-math.pi / 2, math.pi / 2)))
+        return self._found(self._hand_over(point, rot), rot, "random point in the region")
+
+    def _seen(self, result: Outcome) -> Outcome:
+        """The vision strategy's outcome from detect_objects': ``found`` with the error added."""
+        if result.event != "found":
+            message = result.message if result.message.startswith("detect_objects") else \
+                f"detect_objects: {result.message}"
+            return Outcome(result.event, f"approach_vector: vision: {message}",
+                           measurements=dict(result.measurements), outputs=dict(result.outputs))
+        self.measurements.update(result.measurements)
+        approach = result.outputs["approach"]
+        extra = {k: result.outputs[k] for k in ("centroid", "extent", "count") if k in result.outputs}
+        return self._found(np.array(approach[:3]), quat_to_rot(approach[3:]), result.message, **extra)
+
+    def _hand_over(self, point: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        """The hand position (3,) whose fingertips are ``clearance_m`` above ``point`` (3,)."""
+        return point - rot[:, 2] * (self.fingertip + self.params.clearance_m)
+
+    def _found(self, hand: np.ndarray, rot: np.ndarray, what: str, **extra) -> Outcome:
+        """``found`` with the hand pose (``hand`` (3,) m, ``rot`` (3, 3)), the chapter's error added."""
         dp_max, dr_max = ERRORS[self.params.error]
         signs = lambda: self.rng.choice([-1.0, 1.0], size=3)  # noqa: E731 -- two draws alike
         dp = signs() * self.rng.uniform(0.0, dp_max, 3) if dp_max > 0 else np.zeros(3)
         dr = signs() * self.rng.uniform(0.0, dr_max, 3) if dr_max > 0 else np.zeros(3)
         if np.linalg.norm(dr) > 0:
             rot = rot @ axis_angle(dr / np.linalg.norm(dr), float(np.linalg.norm(dr)))
-        hand = point - rot[:, 2] * (self.fingertip + self.params.clearance_m) + dp
+        hand = hand + dp
         approach = _pose(hand, rot)
         above = _pose(hand + [0.0, 0.0, self.params.above_m], rot)
         sizes = {"error_m": float(np.linalg.norm(dp)), "error_rad": float(np.linalg.norm(dr))}
-        return Outcome("found", f"{self.params.strategy}: {what}", measurements=sizes,
+        return Outcome("found", f"{self.params.strategy}: {what}",
+                       measurements={**self.measurements, **sizes},
                        outputs={"approach": approach, "approach_waypoints": [above],
                                 "carry_waypoints": [above], "strategy": self.params.strategy,
                                 "seed": int(self.draw_seed),
-                                "error_m": tuple(dp.tolist()), "error_rad": tuple(dr.tolist())})
+                                "error_m": tuple(dp.tolist()), "error_rad": tuple(dr.tolist()), **extra})
+
+
+#: How far the open hand's fingertips reach from its axis (hand x, hand y; m), per hand kind: the pad sites of
+#: the fully open hand plus the finger's half thickness (the panda's gripper: its jaws' width and opening).
+FINGER_REACH_M = {"barrett": (0.055, 0.037), "sdh2": (0.042, 0.045), "parallel": (0.012, 0.05)}
+#: The sweep keeps the fingertips this far inside the region (m): the region already stays off the walls.
+SWEEP_CLEARANCE_M = 0.01
+
+
+class _Exploration:
+    """The exploration trajectory of Fig. 3.26a, one :class:`Explore` leg at a time.
+
+    Legs: ``descend`` (from over the region's first corner down until a contact), then, on the floor,
+    ``lift`` to the sweep height and ``sweep`` rows along base x joined by ``step`` moves along base y; a
+    contact above the floor ends the search, and ``retreat`` takes the hand straight up to the approach
+    height before the outcome.  A sweep that touches the floor (the velocity servo sinks a little over a
+    row) lifts and goes on.
+    """
+
+    def __init__(self, owner: ApproachVector, tick: Tick):
+        p = owner.params
+        self.owner, self.p = owner, p
+        self.rot = down_rotation(yaw_of(tick.arm.ee_pose[3:]))
+        # the open hand's half extent in the base frame, at this yaw
+        r2 = np.abs(self.rot[:2, :2])
+        mx, my = r2 @ np.array(owner.margin)
+        lo = np.array(p.bounds_min[:2]) + [mx, my]
+        hi = np.array(p.bounds_max[:2]) - [mx, my]
+        mid = (np.array(p.bounds_min[:2]) + np.array(p.bounds_max[:2])) / 2
+        self.lo, self.hi = np.where(lo <= hi, lo, mid), np.where(lo <= hi, hi, mid)
+        n_rows = int(math.ceil((self.hi[1] - self.lo[1]) / p.row_spacing_m - 1e-9)) + 1
+        self.rows = np.linspace(self.lo[1], self.hi[1], n_rows) if n_rows > 1 else np.array([self.lo[1]])
+        self.floor = float(p.floor_z_m)
+        self.tip = owner.fingertip
+        self.top_hand_z = owner.top_z() + self.tip
+        self.row = 0
+        self.sweep_dir = 1.0
+        self.explored = 0.0
+        self.found: tuple[np.ndarray, str] | None = None
+        self.resume: tuple[str, np.ndarray] | None = None
+        self.outcome: Outcome | None = None
+        start = np.array([self.lo[0], self.rows[0], self.top_hand_z])
+        descent = self.top_hand_z - (self.floor + self.tip) + 2 * p.object_height_m
+        self._begin("descend", tick, (0.0, 0.0, -1.0), descent, approach=_pose(start, self.rot))
+
+    # ------------------------------------------------------------ legs
+
+    def _begin(self, leg: str, tick: Tick, direction, distance: float, approach=None,
+               guarded: bool = True) -> None:
+        p = self.p
+        force, tactile = (p.explore_force_n, p.explore_tactile_n) if guarded else (50.0, 50.0)
+        params = make_params(ExploreParams, {
+            "direction": tuple(float(v) for v in direction), "frame": "base", "force_threshold_n": force,
+            "tactile_threshold_n": tactile, "velocity_m_s": p.explore_speed_m_s,
+            "max_distance_m": float(min(max(distance, 0.001), 2.0))})
+        common = CommonParams(approach=approach, timeout_s=self.owner.common.timeout_s)
+        self.leg, self.child = leg, Explore(params, common, self.owner.embodiment)
+        self.child_started = False
+        self.owner.measurements.update({"leg": float(LEGS.index(leg)), "row": float(self.row)})
+
+    def update(self, tick: Tick) -> Commands | Outcome:
+        if self.outcome is not None:
+            return self.outcome
+        if not self.child_started:
+            self.child_started = True
+            return self.child.initialise(tick)
+        result = self.child.update(tick)
+        if isinstance(result, Commands):
+            return result
+        self.child.terminate(tick, result)
+        self.explored += float(result.measurements.get("distance_m", 0.0))
+        self.owner.measurements["explored_m"] = self.explored
+        return self._next(tick, result)
+
+    def terminate(self, tick: Tick | None, outcome: Outcome) -> Commands:
+        return STOP
+
+    def _fingertips_z(self, tick: Tick) -> float:
+        return float(tick.arm.ee_pose[2]) - self.tip
+
+    def _next(self, tick: Tick, result: Outcome) -> Commands | Outcome:
+        """Start the leg after ``result`` (a contact or none), or end."""
+        p = self.p
+        here = np.array(tick.arm.ee_pose[:3])
+        contact = result.event == "contact"
+        if result.event not in ("contact", "no_contact"):
+            return self._end(tick, Outcome(result.event, f"approach_vector: exploration, {self.leg}: "
+                                                         f"{result.message}"))
+        if self.leg == "retreat":
+            return self._end(tick, self._result(tick))
+        over_floor = self._fingertips_z(tick) - self.floor
+        if self.leg == "descend":
+            if not contact:
+                return self._end(tick, Outcome(BaseEvent.FAILURE.value, (
+                    f"approach_vector: exploration: no contact down to {over_floor * 1e3:.0f} mm over the "
+                    f"floor at z {self.floor} m: is floor_z_m right?")))
+            if over_floor > p.object_height_m:
+                return self._object(tick, here, result,
+                                    f"descending, {over_floor * 1e3:.0f} mm over the floor")
+            return self._lift(tick, p.sweep_height_m - over_floor, resume=None)
+        if contact and self.leg in ("sweep", "step"):
+            if over_floor > p.object_height_m:
+                return self._object(tick, here, result, f"{self.leg} of row {self.row}")
+            return self._lift(tick, p.sweep_height_m - over_floor, resume=(self.leg, here))
+        if self.leg == "lift" and self.resume is not None:
+            leg, _ = self.resume
+            return self._continue(tick, leg)
+        return self._advance(tick)
+
+    def _lift(self, tick: Tick, up_m: float, resume) -> Commands:
+        self.resume = resume
+        self._begin("lift", tick, (0.0, 0.0, 1.0), up_m, guarded=False)
+        return STOP
+
+    def _target_x(self) -> float:
+        return float(self.hi[0] if self.sweep_dir > 0 else self.lo[0])
+
+    def _continue(self, tick: Tick, leg: str) -> Commands:
+        """Go on with the sweep (or step) a floor contact interrupted."""
+        here = np.array(tick.arm.ee_pose[:3])
+        if leg == "sweep":
+            left = (self._target_x() - here[0]) * self.sweep_dir
+            if left > 0.005:
+                self._begin("sweep", tick, (self.sweep_dir, 0.0, 0.0), left)
+                return STOP
+        return self._advance(tick, after=leg)
+
+    def _advance(self, tick: Tick, after: str | None = None) -> Commands | Outcome:
+        """The leg after the last one of the trajectory: lift -> sweep -> step -> sweep ... -> retreat."""
+        leg = after or self.leg
+        here = np.array(tick.arm.ee_pose[:3])
+        if leg == "lift":
+            self._sweep(tick, here)
+        elif leg == "sweep":
+            if self.row + 1 >= len(self.rows):
+                return self._retreat(tick)
+            self.row += 1
+            self._begin("step", tick, (0.0, 1.0, 0.0), self.rows[self.row] - here[1])
+        elif leg == "step":
+            self.sweep_dir = -self.sweep_dir
+            self._sweep(tick, here)
+        return STOP
+
+    def _sweep(self, tick: Tick, here: np.ndarray) -> None:
+        self._begin("sweep", tick, (self.sweep_dir, 0.0, 0.0), (self._target_x() - here[0]) * self.sweep_dir)
+
+    def _object(self, tick: Tick, here: np.ndarray, result: Outcome, where: str) -> Commands:
+        """Retreat, then ``found`` over the contact: a pad's centroid, or for the wrist (the outside of a
+        finger, which has no taxels) the contact's line of action from the tared wrench, across the move,
+        and along a sweep the fingertips' reach ahead of the hand."""
+        point = np.array(result.outputs.get("contact_point", here), dtype=float)
+        tactile = str(result.outputs.get("sensor", "")).startswith("tactile")
+        d = self.child.direction
+        if not tactile:
+            point = point + _across(_lever(tick), d)
+        if self.leg in ("sweep", "step"):
+            if not tactile:
+                reach = np.abs(self.rot.T @ d)[:2] @ np.array(self.owner.margin) - SWEEP_CLEARANCE_M
+                point = point + d * reach
+            point = point + d * self.p.lead_m
+        self.found = (point, f"{result.outputs.get('sensor', '?')} contact {where}")
+        return self._retreat(tick)
+
+    def _retreat(self, tick: Tick) -> Commands:
+        up = self.top_hand_z - float(tick.arm.ee_pose[2])
+        self._begin("retreat", tick, (0.0, 0.0, 1.0), up, guarded=False)
+        return STOP
+
+    def _result(self, tick: Tick) -> Outcome:
+        self.owner.measurements["explored_m"] = self.explored
+        if self.found is None:
+            return Outcome("none_left", f"exploration: {len(self.rows)} rows swept "
+                           f"({self.explored:.2f} m), no contact over the floor",
+                           measurements={**self.owner.measurements, "count": 0.0},
+                           outputs={"strategy": "exploration", "explored_m": self.explored, "count": 0})
+        point, what = self.found
+        top = np.array([point[0], point[1], self.owner.top_z()])
+        return self.owner._found(self.owner._hand_over(top, self.rot), self.rot, what,
+                                 contact_point=tuple(point.tolist()), explored_m=self.explored)
+
+    def _end(self, tick: Tick, outcome: Outcome) -> Outcome:
+        self.outcome = outcome
+        return outcome
+
+
+LEGS = ("descend", "lift", "sweep", "step", "retreat")
+#: A lever longer than this (m) is not a fingertip contact (a wrench too small to place): not used.
+MAX_LEVER_M = 0.15
+
+
+def _lever(tick: Tick) -> np.ndarray:
+    """(3,) base frame: from the wrist's axis to the line of action of the (tared) wrist force, m.
+
+    ``T = r x F``, so the part of ``r`` across ``F`` is ``F x T / |F|^2``.
+    """
+    w = np.asarray(tick.arm.wrench, dtype=float)
+    f, t = w[:3], w[3:]
+    ff = float(f @ f)
+    if ff < 1e-6:
+        return np.zeros(3)
+    r = np.cross(f, t) / ff
+    if float(np.linalg.norm(r)) > MAX_LEVER_M:
+        return np.zeros(3)
+    return quat_to_rot(tick.arm.ee_pose[3:]) @ r
+
+
+def _across(r: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """The horizontal part of ``r`` (3,) across the move ``d`` (3,, unit): where along ``d`` the contact is,
+    the force's line does not say."""
+    r = r - float(r @ d) * d
+    return np.array([r[0], r[1], 0.0])

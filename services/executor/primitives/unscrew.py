@@ -458,7 +458,13 @@ class _Unscrew(Primitive):
     def _lost(self, tick: Tick) -> Commands | Outcome:
         self.lost_in_row += 1
         if self.lost_in_row >= self.params.max_regrasps:
-            return self._end(UnscrewEvent.CAP_LOST, f"cap lost {self.lost_in_row} times in a row", tick)
+            seen = self._empty_measure(tick.hand)
+            what = ", ".join(f"{k} {v:.4g}" for k, v in seen.items())
+            return self._end(UnscrewEvent.CAP_LOST, (
+                f"cap lost {self.lost_in_row} times in a row (the last in {self.phase}: {what}; after "
+                f"{self.twist_moves} twists, the initial pose re-centred by "
+                f"{np.linalg.norm(self.correction_total) * 1e3:.1f} mm in {self.corrections} corrections)"),
+                tick, **seen)
         return self._release(tick, "cap_lost")
 
     def _release(self, tick: Tick, why: str) -> Commands | Outcome:
