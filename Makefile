@@ -31,8 +31,9 @@ test-unstable: setup
 up: setup
 	$(VENV)/bin/mp up -f deploy/compose.yaml
 
+# The empty-the-box job on the whole cell (10 to 15 min); e.g. make demo DEMO_ARGS="--seed 3 --clock realtime"
 demo: setup
-	$(VENV)/bin/python -m services.tools.demo
+	$(VENV)/bin/python -m services.tools.demo $(DEMO_ARGS)
 
 bench: setup
 	$(VENV)/bin/python -m tests.bench.run_all; rc=$$?; $(VENV)/bin/python -m tests.bench.bench_perception && exit $$rc

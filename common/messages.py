@@ -447,12 +447,13 @@ class PlanCancelReply:
 @message("mp.PlanEventMsg")
 class PlanEventMsg:
     """A step of a plan: ``kind`` is entered (a node), event (a node's) or outcome (a task's)."""
-    stamp_ns: int  # wall clock, ns
+    stamp_ns: int  # the cell's clock (sim time), ns; the wall clock when the broker has heard no tick
     plan_id: str
     kind: str
     path: str
     name: str
     detail: str = ""
+    wall_ns: int = 0  # wall clock, ns
 
 
 # ------------------------------------------------------------------ perception (issue 5)

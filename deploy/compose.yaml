@@ -16,6 +16,7 @@
 #   MP_SIM_WAIT_MEMBERS  lockstep: ticks start once this many drivers joined (0; 4 = both arms and hands)
 #   MP_PERIOD_MS         control period (4 ms = 250 Hz: seven processes keep up on two cores; physics 1 kHz)
 #   MP_RUNS_DIR          where the recorder writes its MCAP files           (runs)
+#   MP_CAMERA_HZ         head camera frames on the bus (and so in the trace), Hz of sim time (0: none)
 #
 # Every healthcheck is `mp ps --alive <name>`: healthy once the service's liveliness token mp/<cell>/alive/<name>
 # is on the bus.  Start order: router, then sim and recorder, then the drivers.
@@ -61,7 +62,7 @@ services:
     <<: *service
     command: [python, -m, services.sim, --scenario, "${MP_SCENARIO:-empty}", --seed, "${MP_SEED:-0}",
               --clock, "${MP_CLOCK:-realtime}", --wait-members, "${MP_SIM_WAIT_MEMBERS:-0}",
-              --period-ms, "${MP_PERIOD_MS:-4}"]
+              --period-ms, "${MP_PERIOD_MS:-4}", --camera-stream-hz, "${MP_CAMERA_HZ:-0}"]
     environment:
       MP_CELL: ${MP_CELL:-cell0}
       MP_CONNECT: ${MP_CONNECT:-tcp/router:7447}

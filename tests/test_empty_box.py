@@ -17,28 +17,17 @@ import pytest
 
 import services.sim  # noqa: F401  (MUJOCO_GL=egl before MuJoCo picks a backend)
 from common import tasks
-from common.geometry import down_rotation, quat_to_rot, rot_to_quat, yaw_of
+from common.geometry import down_rotation, quat_to_rot, rot_to_quat
 from common.messages import DetectReply, ObjectCluster
-from common.scenario import load_scenario
 from services.broker.runner import NodeResult, PlanRun
 from services.executor import vocabulary
 from services.executor.harness import InProcessCell
 from services.executor.primitives.perception import FINGERTIP_M
+from services.experiment.box_truth import box_of, objects_in_box
 from services.perception.local import LocalPerception
+from services.tools.box_inputs import box_inputs
 
 SIDE = "right"
-#: The pass-through box stays this far inside the box's walls, m (their inner faces would be clusters).
-BOX_INSET_M = 0.015
-#: The pass-through box reaches this far below the floor and above it, m.
-BELOW_FLOOR_M, ABOVE_FLOOR_M = 0.02, 0.3
-#: The approach's fingertips this far over the walls' top, m (the planner's clearance is 1 cm).
-OVER_WALLS_M = 0.02
-#: Where the objects go: this far beyond the box's -y wall, the hand at this height (base z), m.
-PLACE_BESIDE_M, PLACE_Z_M = 0.15, 1.0
-#: An object still in the box: its origin inside the box's inner footprint grown by this, and above the
-#: table by more than this (m).
-IN_BOX_MARGIN_M = 0.02
-ABOVE_TABLE_M = 0.0
 #: Seeds walked by the slow test: one walk of the 16 looks the plan allows takes 3 to 8 minutes of wall time
 #: on two shared cores.  Seed 1 came nearest (4 of 5 out in 16 attempts, Dec. 2026).
 SLOW_SEEDS = (1,)
@@ -150,35 +139,6 @@ class _InProcessExecutor:
         return NodeResult(o.event, o.message, dict(o.measurements), dict(o.outputs))
 
 
-def box_inputs(seed: int, cell: InProcessCell) -> dict:
-    """The plan's inputs from the known box (the scenario's, as a person would give them)."""
-    box = load_scenario("empty_box", seed).box
-    x, y, z = box.pose[:3]
-    ix, iy, h = box.inner_size
-    w = box.wall
-    floor = z + w
-    rot = down_rotation(yaw_of(cell.tick_of(SIDE).arm.ee_pose[3:]))
-    zc = z + (h + w) / 2
-    walls = [{"type": "box", "center": [x + sx * (ix / 2 + w / 2), y, zc],
-              "half_size": [w / 2, iy / 2 + w, (h + w) / 2]} for sx in (-1, 1)] + \
-            [{"type": "box", "center": [x, y + sy * (iy / 2 + w / 2), zc],
-              "half_size": [ix / 2 + w, w / 2, (h + w) / 2]} for sy in (-1, 1)]
-    return {"box_min": [x - ix / 2 + BOX_INSET_M, y - iy / 2 + BOX_INSET_M, floor - BELOW_FLOOR_M],
-            "box_max": [x + ix / 2 - BOX_INSET_M, y + iy / 2 - BOX_INSET_M, floor + ABOVE_FLOOR_M],
-            "place_approach": [x, y - iy / 2 - w - PLACE_BESIDE_M, PLACE_Z_M, *rot_to_quat(rot).tolist()],
-            "walls": walls, "over_z": z + h + w + OVER_WALLS_M, "seed": seed}
-
-
-def objects_in_box(seed: int, cell: InProcessCell) -> list[str]:
-    """Truth (the test's only): the objects whose origin is still inside the box's footprint."""
-    box = load_scenario("empty_box", seed).box
-    x, y, z = box.pose[:3]
-    ix, iy, _ = box.inner_size
-    return [o.name for o in cell.world.truth().objects
-            if abs(o.pose[0] - x) < ix / 2 + IN_BOX_MARGIN_M and abs(o.pose[1] - y) < iy / 2 + IN_BOX_MARGIN_M
-            and o.pose[2] > z + ABOVE_TABLE_M]
-
-
 #: Two runs of the same seed took different paths (155 s and 358 s of wall time, both 4 objects out): the
 #: transport's planner has a wall-clock budget, so a loaded machine plans differently. Out of CI until the run
 #: repeats; make test-unstable runs it.
@@ -189,7 +149,8 @@ def test_empty_box_plan_takes_the_objects_out_of_the_box(seed):
     """The real plan, perception on the rendered camera, the right arm: objects leave the box (today the run
     ends once a failed pick leaves the hand where it cannot get out, or after its 16 looks)."""
     cell = InProcessCell("empty_box", seed=seed)
-    n = len(objects_in_box(seed, cell))
+    box = box_of(seed)
+    n = len(objects_in_box(box, cell.world.truth()))
     assert n == 5, f"seed {seed}: the scenario put {n} objects in the box"
     port = LocalPerception(cell.world)
     try:
@@ -197,9 +158,10 @@ def test_empty_box_plan_takes_the_objects_out_of_the_box(seed):
         ex = _InProcessExecutor(cell, emb)
         lib = tasks.Library()
         events = []
-        walk = PlanRun(lib.get("empty_box"), lib, box_inputs(seed, cell), on_event=events.append)
+        inputs = box_inputs(seed, cell.tick_of(SIDE).arm.ee_pose[3:])
+        walk = PlanRun(lib.get("empty_box"), lib, inputs, on_event=events.append)
         outcome = walk.run(ex)
-        left = objects_in_box(seed, cell)
+        left = objects_in_box(box, cell.world.truth())
     finally:
         port.close()
     removed = n - len(left)

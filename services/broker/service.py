@@ -37,6 +37,7 @@ from common import codec, keys, tasks
 from common.messages import (
     CancelReply,
     CancelRequest,
+    ClockTick,
     ExecutionQuery,
     ExecutionStatus,
     PlanCancelReply,
@@ -103,6 +104,9 @@ class Broker:
             session.declare_queryable(keys.broker_cancel(cell), lambda q: self.requests.put(("cancel", q))),
         ]
         self.events = session.declare_publisher(keys.broker_event(cell))
+        # the cell's clock, for the events' stamps: the newest tick kept undecoded (it comes every period)
+        self._tick_payload: bytes | None = None
+        self.decls.append(session.declare_subscriber(keys.clock(cell), self._on_tick))
         for rec in store.running():  # after the publisher: a resumed plan publishes at once
             self._take_up(rec)
 
@@ -182,12 +186,28 @@ class Broker:
 
     # -------------------------------------------------------------- walking
 
+    def _on_tick(self, sample: zenoh.Sample) -> None:
+        self._tick_payload = sample.payload.to_bytes()
+
+    def sim_ns(self) -> int | None:
+        """The cell clock's newest stamp (ns of sim time), or None before its first tick."""
+        payload = self._tick_payload
+        if payload is None:
+            return None
+        try:
+            return codec.decode(payload, ClockTick).stamp_ns
+        except codec.CodecError:
+            return None
+
     def _publish(self, plan_id: str, e: PlanEvent) -> None:
-        stamp = wall_ns()
+        wall = wall_ns()
+        sim = self.sim_ns()
         path = "/".join(e.path)
-        self.store.add_event(plan_id, stamp, e.kind, path, e.name, e.detail)
+        self.store.add_event(plan_id, wall, e.kind, path, e.name, e.detail)
+        # stamped with the cell's clock, like every other message of the trace (the wall clock without one)
         msg = PlanEventMsg(
-            stamp_ns=stamp, plan_id=plan_id, kind=e.kind, path=path, name=e.name, detail=e.detail
+            stamp_ns=wall if sim is None else sim, plan_id=plan_id, kind=e.kind, path=path, name=e.name,
+            detail=e.detail, wall_ns=wall,
         )
         self.events.put(codec.encode(msg), encoding=codec.encoding(PlanEventMsg))
 

@@ -16,6 +16,8 @@ BENCHES = [
     ("recorder", "services.recorder.bench"),
     ("manipulation primitives (lockstep rate per primitive, robust vs naive grasp)",
      "tests.bench.bench_primitives"),
+    ("make demo (one empty_box run of the whole cell, vision strategy)", "tests.bench.bench_demo"),
+    ("empty_box per approach-vector strategy (in process, one seed)", "tests.bench.bench_strategies"),
 ]
 
 

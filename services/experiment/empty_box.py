@@ -1,0 +1,110 @@
+"""One run of the empty-the-box task (Sec. 3.4.3, Table 3.6) in process, judged by a supervisor.
+
+``plans/empty_box.yaml`` walked by the broker's own runner (:class:`services.broker.runner.PlanRun`) on the
+in-process cell (:class:`services.executor.harness.InProcessCell`), perception on its rendered head camera
+(:class:`services.perception.local.LocalPerception`).  The chapter's random strategy never says the box is
+empty: "the end of the whole process is determined by a human supervisor".  Here the supervisor reads the
+sim's ground truth after every node and, once no object is left in the box, preempts the plan before its
+next node (the strategies that end by themselves are stopped the same way, so every strategy's run ends
+when the box is empty).  The truth reaches only the supervisor, never the plan.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+from common import tasks
+from services.broker.runner import NodeResult, PlanRun
+from services.executor import vocabulary
+from services.executor.harness import InProcessCell
+from services.experiment.box_truth import box_of, objects_in_box
+from services.perception.local import LocalPerception
+from services.tools.box_inputs import BELOW_FLOOR_M, box_inputs
+
+#: The supervisor's word for a preempted plan.
+EMPTY = "supervisor: the box is empty"
+#: Attempts (looks) allowed per strategy by default: the chapter averaged 7.1 (vision) and 30.5 / 32.8
+#: (random / exploration) attempts for five objects.
+MAX_ATTEMPTS = {"vision": 16, "random": 80, "exploration": 80}
+
+
+@dataclasses.dataclass
+class Attempt:
+    """One grasp attempt: sim time at its start (s), objects in the box then, and whether one left."""
+    sim_s: float
+    objects_before: int
+    removed: bool = False
+
+
+class _SupervisedExecutor:
+    """The runner's executor on the in-process cell's one arm, with the supervisor between nodes."""
+
+    def __init__(self, cell: InProcessCell, side: str, embodiment, box, on_node=None):
+        self.cell, self.side, self.emb, self.box = cell, side, embodiment, box
+        self.registry = vocabulary.build(embodiment).registry
+        self.attempts: list[Attempt] = []
+        self.on_node = on_node or (lambda name, result: None)
+
+    def left(self) -> list[str]:
+        return objects_in_box(self.box, self.cell.world.truth())
+
+    def run(self, primitive: str, params: dict[str, Any], role: str = "main") -> NodeResult:
+        left = self.left()
+        if not left:
+            return NodeResult("preempted", EMPTY)
+        if primitive == "grasp":
+            if self.attempts and not self.attempts[-1].removed:
+                self.attempts[-1].removed = len(left) < self.attempts[-1].objects_before
+            self.attempts.append(Attempt(self.cell.world.stamp_ns * 1e-9, len(left)))
+        o = self.cell.run(self.side, self.registry.create(primitive, params, self.emb)).outcome
+        result = NodeResult(o.event, o.message, dict(o.measurements), dict(o.outputs))
+        self.on_node(primitive, result)
+        return result
+
+
+def run_empty_box(seed: int, strategy: str = "vision", max_attempts: int | None = None, error: str = "none",
+                  side: str = "right", on_node=None, prepare=None) -> dict[str, Any]:
+    """Walk the empty_box plan once with one strategy; the supervisor's verdict.
+
+    Args:
+        seed: the scenario's seed (the objects' layout) and the plan's.
+        strategy: ``vision``, ``random`` or ``exploration`` (Sec. 3.4.3).
+        max_attempts: looks before the plan fails; None: :data:`MAX_ATTEMPTS` of the strategy.
+        error: the chapter's approach error (``none``, ``sec_3_4_1``, ``sec_3_4_2``).
+        side: the arm.
+        on_node: called with (primitive, NodeResult) after every node, e.g. to print progress.
+        prepare: called with the cell before the run (a test's change of the scene).
+
+    Returns:
+        ``strategy``, ``seed``, ``objects`` (in the box at the start), ``removed``, ``empty`` (bool),
+        ``attempts`` (grasp nodes run), ``per_attempt`` (list of (objects before, removed)), ``outcome``
+        and ``message`` of the plan, ``sim_s``, ``wall_s``.
+    """
+    t0 = time.monotonic()
+    cell = InProcessCell("empty_box", seed=seed)
+    if prepare is not None:
+        prepare(cell)
+    box = box_of(seed)
+    port = LocalPerception(cell.world)
+    try:
+        emb = dataclasses.replace(cell.embodiment(side), queries=port)
+        ex = _SupervisedExecutor(cell, side, emb, box, on_node)
+        n = len(ex.left())
+        inputs = box_inputs(seed, cell.tick_of(side).arm.ee_pose[3:])
+        inputs.update(strategy=strategy, error=error, floor_z=inputs["box_min"][2] + BELOW_FLOOR_M,
+                      max_attempts=max_attempts or MAX_ATTEMPTS[strategy])
+        lib = tasks.Library()
+        walk = PlanRun(lib.get("empty_box"), lib, inputs)
+        outcome = walk.run(ex)
+        left = ex.left()
+        if ex.attempts and not ex.attempts[-1].removed:
+            ex.attempts[-1].removed = len(left) < ex.attempts[-1].objects_before
+    finally:
+        port.close()
+    return {"strategy": strategy, "seed": seed, "objects": n, "removed": n - len(left), "empty": not left,
+            "left": left, "attempts": len(ex.attempts),
+            "per_attempt": [(a.objects_before, a.removed) for a in ex.attempts],
+            "outcome": outcome, "message": walk.message, "sim_s": cell.world.stamp_ns * 1e-9,
+            "wall_s": time.monotonic() - t0}

@@ -1,0 +1,94 @@
+"""The blind exploration strategy of Sec. 3.4.3 (Fig. 3.26a): ``approach_vector`` with ``strategy:
+exploration`` in the in-process cell's box.
+
+The primitive knows the box (its inside and floor height, as a person would measure it) and feels with the
+wrist and the fingertips; only the test reads the truth, to move objects out of the box and to judge the
+approach.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+import services.sim  # noqa: F401  (MUJOCO_GL=egl before MuJoCo picks a backend)
+from common.scenario import load_scenario
+from services.executor.harness import InProcessCell
+from services.executor.primitive import CommonParams, make_params
+from services.executor.primitives.perception import FINGERTIP_M
+from services.executor.primitives.strategies import FINGER_REACH_M, ApproachVector, ApproachVectorParams
+from services.tools.box_inputs import box_inputs
+
+SIDE = "right"
+SEED = 1
+#: The approach lands this close to the touched object's origin, in the table plane (m): the grasp's
+#: alignment corrects a few cm (the chapter's error condition is up to 5 cm on each axis).
+APPROACH_TOL_M = 0.04
+#: Where the test puts the objects it takes out of the box: on the table, off to the side (base frame, m).
+AWAY_Y_M = -0.45
+TIMEOUT_S = 200.0
+
+
+def _cell_with(keep: str | None) -> InProcessCell:
+    """The empty_box cell with every object but ``keep`` moved out of the box onto the table."""
+    cell = InProcessCell("empty_box", seed=SEED)
+    m, d = cell.world.model, cell.world.data
+    for i, ob in enumerate(cell.world.truth().objects):
+        if keep is not None and keep in ob.name:
+            continue
+        adr = m.jnt_qposadr[m.body_jntadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, ob.name)]]
+        d.qpos[adr:adr + 3] = [0.3 + 0.1 * i, AWAY_Y_M, 0.8]
+    mujoco.mj_forward(m, d)
+    cell.settle(0.5)
+    return cell
+
+
+def _parts_xy(cell: InProcessCell, kind: str) -> np.ndarray:
+    """(n, 2) the xy of the centres of the geoms of object ``kind`` (truth, the test's only)."""
+    m, d = cell.world.model, cell.world.data
+    name = next(o.name for o in cell.world.truth().objects if kind in o.name)
+    body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+    return np.array([d.geom_xpos[g][:2] for g in range(m.ngeom) if m.geom_bodyid[g] == body])
+
+
+def _explore(cell: InProcessCell):
+    inputs = box_inputs(SEED, cell.tick_of(SIDE).arm.ee_pose[3:])
+    box = load_scenario("empty_box", SEED).box
+    floor = box.pose[2] + box.wall
+    values = {"strategy": "exploration", "bounds_min": inputs["box_min"], "bounds_max": inputs["box_max"],
+              "top_m": inputs["over_z"], "floor_z_m": floor}
+    prim = ApproachVector(make_params(ApproachVectorParams, values), CommonParams(timeout_s=TIMEOUT_S),
+                          cell.embodiment(SIDE))
+    return cell.run(SIDE, prim).outcome, inputs
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["tennis_ball", "toy_hammer"])
+def test_exploration_touches_an_object_and_approaches_over_it(kind):
+    cell = _cell_with(kind)
+    out, inputs = _explore(cell)
+    assert out.event == "found", out.message
+    hand = np.array(out.outputs["approach"])
+    # the hand's xy over the object (the nearest of its parts: a hammer is long); its fingertips at the given
+    # height over the walls
+    parts = _parts_xy(cell, kind)
+    off = float(np.min(np.linalg.norm(parts - hand[:2], axis=1)))
+    assert off < APPROACH_TOL_M, (hand[:3], parts)
+    assert hand[2] == pytest.approx(inputs["over_z"] + FINGERTIP_M["barrett"] + 0.015)
+    # the hand rose back over the walls before the outcome
+    assert cell.tick_of(SIDE).arm.ee_pose[2] > inputs["over_z"] + FINGERTIP_M["barrett"] - 0.01
+    assert out.outputs["explored_m"] > 0.0 and out.outputs["strategy"] == "exploration"
+
+
+@pytest.mark.slow
+def test_exploration_of_an_empty_box_sweeps_all_of_it_then_none_left():
+    cell = _cell_with(None)
+    out, inputs = _explore(cell)
+    assert out.event == "none_left", out.message
+    # rows across the box's inside shrunk by the fingertips' reach: their length and the steps between them
+    lo, hi = np.array(inputs["box_min"][:2]), np.array(inputs["box_max"][:2])
+    reach = max(FINGER_REACH_M["barrett"]) + 0.01
+    swept = (hi - lo) - 2 * reach
+    assert out.outputs["explored_m"] > 2 * swept[0] + swept[1], out.outputs
+    assert cell.tick_of(SIDE).arm.ee_pose[2] > inputs["over_z"] + FINGERTIP_M["barrett"] - 0.01
