@@ -336,12 +336,11 @@ def recorded(cell: Cell, execution_id: str) -> tuple[list[str], list[dict]]:
         time.sleep(0.5)
 
 
-#: The two cylinder grasps over Zenoh failed together in 2 of 7 suite runs on 2026-12-12 (the grasp "closed on
-#: nothing": fingers that met nothing f1 f2 f3), never in the in-process harness; the cause is not found yet.
-UNSTABLE_CYLINDER = pytest.mark.unstable
+#: The two cylinder tests over Zenoh failed together in 2 of 7 suite runs on 2026-12-12 (the grasp "closed on
+#: nothing") and were kept out of CI; they passed in every run since (7 on 2026-12-12, 3 on 2026-12-13, with
+#: the machine loaded by other work), and are back in CI.
 
 
-@UNSTABLE_CYLINDER
 def test_grasp_aligns_on_an_off_axis_cylinder_and_the_trace_shows_it(cell):
     result, rose = grasp_and_lift(cell, "grasp_cylinder", "grasp", offset_m=OFFSET_M)
     assert result.event == "success", result.message
@@ -579,7 +578,6 @@ def pick_and_place_a_to_b(cell: Cell) -> None:
     assert abs(b[2] - a[2]) < 0.005, "the cylinder stands on the table"
 
 
-@UNSTABLE_CYLINDER
 def test_the_pick_and_place_plan_moves_the_cylinder_from_a_to_b(cell):
     pick_and_place_a_to_b(cell)
 
