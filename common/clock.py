@@ -82,6 +82,37 @@ def wait_period_ns(session: zenoh.Session, cell: str, timeout_s: float = 60.0) -
     return got[0]
 
 
+class ClockWatch:
+    """The cell clock's newest stamp, for clients that stamp or show sim time.
+
+    The clock ticks every control period: the newest tick is kept undecoded and decoded only when asked.
+
+    Args:
+        session: open Zenoh session.
+        cell: cell id.
+    """
+
+    def __init__(self, session: zenoh.Session, cell: str):
+        self._payload: bytes | None = None
+        self._sub = session.declare_subscriber(keys.clock(cell), self._on_tick)
+
+    def _on_tick(self, sample: zenoh.Sample) -> None:
+        self._payload = sample.payload.to_bytes()
+
+    def stamp_ns(self) -> int | None:
+        """The newest tick's stamp (ns of sim time), or None before the first (or a malformed one)."""
+        payload = self._payload
+        if payload is None:
+            return None
+        try:
+            return codec.decode(payload, ClockTick).stamp_ns
+        except codec.CodecError:
+            return None
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
 class TickBarrier:
     """Waits, tick by tick, for the acks of a dynamic set of members.
 

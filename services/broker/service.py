@@ -34,10 +34,10 @@ from typing import Any
 import zenoh
 
 from common import codec, keys, tasks
+from common.clock import ClockWatch
 from common.messages import (
     CancelReply,
     CancelRequest,
-    ClockTick,
     ExecutionQuery,
     ExecutionStatus,
     PlanCancelReply,
@@ -104,15 +104,14 @@ class Broker:
             session.declare_queryable(keys.broker_cancel(cell), lambda q: self.requests.put(("cancel", q))),
         ]
         self.events = session.declare_publisher(keys.broker_event(cell))
-        # the cell's clock, for the events' stamps: the newest tick kept undecoded (it comes every period)
-        self._tick_payload: bytes | None = None
-        self.decls.append(session.declare_subscriber(keys.clock(cell), self._on_tick))
+        self.clock = ClockWatch(session, cell)  # the events' stamps
         for rec in store.running():  # after the publisher: a resumed plan publishes at once
             self._take_up(rec)
 
     def close(self) -> None:
         for d in self.decls:
             d.undeclare()
+        self.clock.close()
         with self.lock:
             runs = list(self.running.values())
         for r in runs:
@@ -186,22 +185,9 @@ class Broker:
 
     # -------------------------------------------------------------- walking
 
-    def _on_tick(self, sample: zenoh.Sample) -> None:
-        self._tick_payload = sample.payload.to_bytes()
-
-    def sim_ns(self) -> int | None:
-        """The cell clock's newest stamp (ns of sim time), or None before its first tick."""
-        payload = self._tick_payload
-        if payload is None:
-            return None
-        try:
-            return codec.decode(payload, ClockTick).stamp_ns
-        except codec.CodecError:
-            return None
-
     def _publish(self, plan_id: str, e: PlanEvent) -> None:
         wall = wall_ns()
-        sim = self.sim_ns()
+        sim = self.clock.stamp_ns()
         path = "/".join(e.path)
         self.store.add_event(plan_id, wall, e.kind, path, e.name, e.detail)
         # stamped with the cell's clock, like every other message of the trace (the wall clock without one)

@@ -33,10 +33,10 @@ from pathlib import Path
 import zenoh
 
 from common import codec, keys, tasks
+from common.clock import ClockWatch
 from common.config import add_common_args, config_from_args
 from common.messages import (
     ArmState,
-    ClockTick,
     PlanCancelReply,
     PlanEventMsg,
     PlanQuery,
@@ -236,17 +236,13 @@ class Follower:
         self.changed = threading.Event()
         self._lock = threading.Lock()
         self._early: list[PlanEventMsg] = []  # events that came before the submit's answer named the plan
-        self._clock: bytes | None = None
+        self.clock = ClockWatch(session, cell)
         self.bus = Bus(session)
         self.box = BoxWatch(session, cell, seed)
         self.progress.name_of = self.box.nearest
         self._subs = [
             self.bus.subscribe(keys.broker_event(cell), PlanEventMsg, self._on_event),
-            session.declare_subscriber(keys.clock(cell), self._on_clock),
         ]
-
-    def _on_clock(self, sample: zenoh.Sample) -> None:
-        self._clock = sample.payload.to_bytes()  # 250 Hz: kept undecoded, decoded when shown
 
     def _on_event(self, e: PlanEventMsg, _key: str) -> None:
         with self._lock:
@@ -270,17 +266,12 @@ class Follower:
             self._early.clear()
 
     def sim_ns(self) -> int | None:
-        payload = self._clock
-        if payload is None:
-            return None
-        try:
-            return codec.decode(payload, ClockTick).stamp_ns
-        except codec.CodecError:
-            return None
+        return self.clock.stamp_ns()
 
     def close(self) -> None:
         for s in self._subs:
             s.undeclare()
+        self.clock.close()
         self.box.close()
 
 
