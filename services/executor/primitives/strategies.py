@@ -281,8 +281,7 @@ class _Exploration:
         self.sweep_dir = 1.0
         self.explored = 0.0
         self.found: tuple[np.ndarray, str] | None = None
-        self.resume: tuple[str, np.ndarray] | None = None
-        self.outcome: Outcome | None = None
+        self.resume: str | None = None  # the leg a floor contact interrupted, to go on with after the lift
         start = np.array([self.lo[0], self.rows[0], self.top_hand_z])
         descent = self.top_hand_z - (self.floor + self.tip) + 2 * p.object_height_m
         self._begin("descend", tick, (0.0, 0.0, -1.0), descent, approach=_pose(start, self.rot))
@@ -303,8 +302,6 @@ class _Exploration:
         self.owner.measurements.update({"leg": float(LEGS.index(leg)), "row": float(self.row)})
 
     def update(self, tick: Tick) -> Commands | Outcome:
-        if self.outcome is not None:
-            return self.outcome
         if not self.child_started:
             self.child_started = True
             return self.child.initialise(tick)
@@ -316,9 +313,6 @@ class _Exploration:
         self.owner.measurements["explored_m"] = self.explored
         return self._next(tick, result)
 
-    def terminate(self, tick: Tick | None, outcome: Outcome) -> Commands:
-        return STOP
-
     def _fingertips_z(self, tick: Tick) -> float:
         return float(tick.arm.ee_pose[2]) - self.tip
 
@@ -328,16 +322,15 @@ class _Exploration:
         here = np.array(tick.arm.ee_pose[:3])
         contact = result.event == "contact"
         if result.event not in ("contact", "no_contact"):
-            return self._end(tick, Outcome(result.event, f"approach_vector: exploration, {self.leg}: "
-                                                         f"{result.message}"))
+            return Outcome(result.event, f"approach_vector: exploration, {self.leg}: {result.message}")
         if self.leg == "retreat":
-            return self._end(tick, self._result(tick))
+            return self._result(tick)
         over_floor = self._fingertips_z(tick) - self.floor
         if self.leg == "descend":
             if not contact:
-                return self._end(tick, Outcome(BaseEvent.FAILURE.value, (
+                return Outcome(BaseEvent.FAILURE.value, (
                     f"approach_vector: exploration: no contact down to {over_floor * 1e3:.0f} mm over the "
-                    f"floor at z {self.floor} m: is floor_z_m right?")))
+                    f"floor at z {self.floor} m: is floor_z_m right?"))
             if over_floor > p.object_height_m:
                 return self._object(tick, here, result,
                                     f"descending, {over_floor * 1e3:.0f} mm over the floor")
@@ -345,10 +338,9 @@ class _Exploration:
         if contact and self.leg in ("sweep", "step"):
             if over_floor > p.object_height_m:
                 return self._object(tick, here, result, f"{self.leg} of row {self.row}")
-            return self._lift(tick, p.sweep_height_m - over_floor, resume=(self.leg, here))
+            return self._lift(tick, p.sweep_height_m - over_floor, resume=self.leg)
         if self.leg == "lift" and self.resume is not None:
-            leg, _ = self.resume
-            return self._continue(tick, leg)
+            return self._continue(tick, self.resume)
         return self._advance(tick)
 
     def _lift(self, tick: Tick, up_m: float, resume) -> Commands:
@@ -421,10 +413,6 @@ class _Exploration:
         top = np.array([point[0], point[1], self.owner.top_z()])
         return self.owner._found(self.owner._hand_over(top, self.rot), self.rot, what,
                                  contact_point=tuple(point.tolist()), explored_m=self.explored)
-
-    def _end(self, tick: Tick, outcome: Outcome) -> Outcome:
-        self.outcome = outcome
-        return outcome
 
 
 LEGS = ("descend", "lift", "sweep", "step", "retreat")
