@@ -104,7 +104,8 @@ def test_a_writer_killed_mid_stream_leaves_whole_records_and_running_plans_are_i
     assert [r.id for r in store.running()] == running
     for pid in running:
         store.interrupt(pid, "test", stamp_ns=10**12)
-    rec = store.get(running[-1])
+    # The first running plan has saved state; the last may have been killed before its first save.
+    rec = store.get(running[0])
     assert rec.status == "interrupted"
     assert rec.message.startswith("the broker stopped while the plan stood at t/n")
     assert rec.message.endswith("not resumed: test")
