@@ -12,9 +12,10 @@ inputs:
                             end nearer a wall than the transport's default 1 cm)"}
   grasp_max_alignments: {type: integer, default: 10,
                          doc: "the grasp's alignment corrections (1 cm sideways each; in a box they may reach a wall)"}
-  grasp_preshape: {type: string, default: none,
-                   doc: "the grasp's PREGRASP_TYPE: none keeps the hand's current preshape; pinch suits a hand
-                         whose finger circle is narrower than the object (the SDH2 on the 7 cm cylinder)"}
+  grasp_preshape: {type: string, default: default,
+                   doc: "the grasp's PREGRASP_TYPE: default is the hand's own preshape (not whatever ran before),
+                         none keeps the current one; pinch suits a hand whose finger circle is narrower than the
+                         object (the SDH2 on the 7 cm cylinder)"}
   carry_force_threshold_n: {type: number, default: 15.0,
                             doc: "the carry's collision threshold (N, transport's FORCE_THRESHOLD): an object lifted
                                   out from among others drags on them"}
@@ -33,8 +34,9 @@ nodes:
   - id: carry
     primitive: transport
     params: {target: $inputs.place_approach, waypoints: $inputs.carry_waypoints, obstacles: $inputs.obstacles,
-             planner_clearance_m: $inputs.carry_clearance_m, force_threshold_n: $inputs.carry_force_threshold_n}
-    on: {success: put_down, collision: failure, default: failure}
+             planner_clearance_m: $inputs.carry_clearance_m, force_threshold_n: $inputs.carry_force_threshold_n,
+             holding: true}  # an object that slips out ends the carry (object_lost), not a place of nothing
+    on: {success: put_down, collision: failure, object_lost: failure, default: failure}
   - id: put_down
     primitive: place
     on: {success: let_go, default: failure}

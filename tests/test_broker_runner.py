@@ -53,9 +53,9 @@ def test_pick_and_place_runs_its_nodes_in_order_with_the_inputs_bound():
     assert [c[0] for c in ex.calls] == ["transport", "grasp", "transport", "place", "release"]
     assert ex.calls[0][1] == {"target": A, "waypoints": [], "obstacles": []}
     assert ex.calls[1][1] == {"approach": A, "pregrasp_size": 1.0, "max_alignments": 10,
-                              "pregrasp_type": "none"}
+                              "pregrasp_type": "default"}
     assert ex.calls[2][1] == {"target": B, "waypoints": [], "obstacles": [],  # the inputs' defaults
-                              "planner_clearance_m": 0.01, "force_threshold_n": 15.0}
+                              "planner_clearance_m": 0.01, "force_threshold_n": 15.0, "holding": True}
     entered = [e.name for e in events if e.kind == "entered"]
     assert entered == ["to_object", "grasp", "carry", "put_down", "let_go"]
     assert events[-1].kind == "outcome" and events[-1].name == "success"

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from common.geometry import quat_to_rot, yaw_of
+from common.messages import HandCommand
 from services.executor.harness import InProcessCell
 from services.executor.primitive import Commands, CommonParams, ParamError, Tick, make_params
 from services.executor.primitives.grasp import (
@@ -23,6 +24,7 @@ from services.executor.primitives.grasp import (
     NaiveGrasp,
     NaiveGraspParams,
     finger_closures,
+    spread_arrived,
 )
 
 SERVO_TOL_M = 2e-3  # the approach pose is reached within 2 mm (1 cm where the arm's limits allow no better)
@@ -215,6 +217,35 @@ def test_no_object_is_no_contact():
     run = cell.run("right", prim)
     assert run.outcome.event in (GraspEvent.NO_CONTACT, "failure"), run.outcome
     assert run.outcome.measurements["travel_m"] >= 0.05 - 0.002
+
+
+def test_the_default_preshape_undoes_what_an_earlier_primitive_left():
+    # an unscrew leaves the Barrett in its pinch (F1 and F2 opposed, F3 idle); a plan's grasp with
+    # PREGRASP_TYPE "default" turns the spread back to the hand's own cylindrical before it closes: two
+    # opposed fingers on the 7 cm cylinder's rim judged a hold that the lift did not carry (CI, 2026-12-12)
+    cell = InProcessCell("grasp_cylinder")
+    pinch = HandCommand(stamp_ns=0, tick=0, mode="preshape", preshape="pinch", aperture=1.0)
+    cell.hand_command("right", pinch)
+    cell.settle(2.0)
+    assert cell.tick_of("right").hand.preshape == "pinch" and not spread_arrived(
+        dataclasses.replace(cell.tick_of("right").hand, preshape="cylindrical"))
+    params = make_params(GraspParams, {"pregrasp_type": "default", "pregrasp_size": 1.0})
+    # open at once, the spread still at the pinch's a second on: the preshape has not arrived
+    early = Grasp(params, CommonParams(timeout_s=60.0), cell.embodiment("right"))
+    t = cell.tick_of("right")
+    assert early.initialise(t).hand.preshape == "cylindrical"
+    early.update(dataclasses.replace(t, stamp_ns=t.stamp_ns + 1_000_000_000,
+                                     hand=dataclasses.replace(t.hand, preshape="cylindrical")))
+    assert early.phase == "preshape"
+    approach(cell, "grasp_cylinder", "right", 0.0, 0.0)
+    prim = Grasp(params, CommonParams(timeout_s=60.0), cell.embodiment("right"))
+    run = cell.run("right", prim)
+    assert run.outcome.event == "success", run.outcome
+    hand = cell.tick_of("right").hand
+    assert hand.preshape == "cylindrical" and spread_arrived(hand)
+    assert run.outcome.measurements["fingers_in_contact"] >= 3
+    rel, rose = lift_relative_motion(cell, "right")
+    assert rose > ROSE_MIN_M and rel < HELD_REL_TOL_M, (rel, rose)
 
 
 @pytest.mark.slow

@@ -422,3 +422,43 @@ def test_a_plan_out_of_a_local_minimum_keeps_the_velocity_limit():
     assert axes.max() <= limit * (1 + SPEED_OVERSHOOT) + SPEED_NOISE_M_S, f"max {axes.max():.4f} m/s"
     assert axes.max() > 0.5 * limit  # the bound is not a crawl
     _assert_at(cell, "right", target)
+
+
+# ------------------------------------------------------------------ a carry (HOLDING)
+
+
+LOST_LEG_M = 0.25  # the carry leg during which the hand lets go (m)
+LET_GO_S = 0.2  # the hand opens this far into the leg (s)
+LOST_WITHIN_S = 0.6  # object_lost this soon after: the fingers part (~0.2 s), then HOLD_LOST_S (0.3 s)
+
+
+def test_a_carry_that_loses_its_object_ends_in_object_lost():
+    from common.messages import HandCommand
+    from services.executor.primitive import CommonParams, make_params
+    from services.executor.primitives.grasp import Grasp, GraspParams
+    from tests.test_primitive_grasp import approach
+
+    cell = InProcessCell("grasp_cylinder")
+    approach(cell, "grasp_cylinder", "right", 0.0, 0.0)
+    grasp = Grasp(make_params(GraspParams, {"pregrasp_size": 1.0}), CommonParams(timeout_s=60.0),
+                  cell.embodiment("right"))
+    assert cell.run("right", grasp).outcome.event == "success"
+    z0 = cell.world.truth().objects[0].pose[2]
+    _, run = _run(cell, "right", {"target": _offset_target(cell, "right", [0, 0, 0.05]), "holding": True})
+    assert run.outcome.event == "success", run.outcome.message  # held all the way up
+    assert cell.world.truth().objects[0].pose[2] - z0 > 0.04
+    # the next leg: the hand lets go (a slip, in effect): the carry stops soon after
+    ticks = []
+
+    def let_go(tick) -> None:
+        ticks.append(tick)
+        if len(ticks) == int(LET_GO_S / cell.period_s):
+            cell.hand_command("right", HandCommand(stamp_ns=0, tick=0, mode="aperture", aperture=1.0))
+
+    far = _offset_target(cell, "right", [0, 0, LOST_LEG_M])
+    _, run = _run(cell, "right", {"target": far, "holding": True}, let_go)
+    assert run.outcome.event == "object_lost", run.outcome.message
+    assert "no longer held" in run.outcome.message
+    after_s = len(ticks) * cell.period_s - LET_GO_S  # sim time from the let-go to the outcome
+    assert after_s < LOST_WITHIN_S, f"object_lost {after_s:.2f} s after the hand opened"
+    assert cell.world.truth().objects[0].pose[2] - z0 < 0.01, "the cylinder fell back to the table"

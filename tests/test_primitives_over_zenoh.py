@@ -336,10 +336,10 @@ def recorded(cell: Cell, execution_id: str) -> tuple[list[str], list[dict]]:
         time.sleep(0.5)
 
 
-#: The two torso/right cylinder tests over Zenoh failed together in 2 of 7 suite runs on 2026-12-12 (the grasp
-#: "closed on nothing"), then passed 10 runs in a row; in the CI run of 2026-12-13 the plan test failed again
-#: (every node succeeded, the cylinder stayed at A: the grasp judged a hold that the lift did not carry).
-#: Out of CI until that is found; make test-unstable runs them.
+#: The off-axis grasp over Zenoh failed in 2 of 7 suite runs on 2026-12-12 (the grasp "closed on nothing"),
+#: then passed 10 runs in a row.  Out of CI until that is found; make test-unstable runs it.  (The plan test
+#: that failed with it is back: the unscrew tests before it left the Barrett in its pinch, which the plan's
+#: grasp kept; its grasp now takes the hand's own preshape, and the carry checks the hold.)
 UNSTABLE_CYLINDER = pytest.mark.unstable
 
 
@@ -581,7 +581,6 @@ def pick_and_place_a_to_b(cell: Cell) -> None:
     assert abs(b[2] - a[2]) < 0.005, "the cylinder stands on the table"
 
 
-@UNSTABLE_CYLINDER
 def test_the_pick_and_place_plan_moves_the_cylinder_from_a_to_b(cell):
     pick_and_place_a_to_b(cell)
 

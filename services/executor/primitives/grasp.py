@@ -37,7 +37,9 @@ from common.messages import HandCommand, HandState
 from services.executor.primitive import STOP, BaseEvent, Commands, Outcome, ParamError, Primitive, Tick, param
 from services.hand import hands
 
-PREGRASP_TYPES = ("none", *hands.PRESHAPES)
+#: ``none`` keeps the hand's current preshape (whatever the last primitive left); ``default`` is the hand
+#: kind's own (``default_preshape``), so that a plan's grasp does not depend on what ran before it
+PREGRASP_TYPES = ("none", "default", *hands.PRESHAPES)
 
 #: joint-measured closure (0..1) an empty close reaches, per hand kind: a finger at or past
 #: ``EMPTY_CLOSE[kind] - finger_lost_margin`` met nothing (the Barrett's tips then rest on the
@@ -47,6 +49,8 @@ EMPTY_CLOSE = {"barrett": 0.62, "sdh2": 0.99}
 #: (F1 and F3 opposed) closes on nothing until their fingertips press each other at 0.24 (measured), which
 #: every pad reads as contact
 EMPTY_CLOSE_OF_PRESHAPE = {("sdh2", "pinch"): 0.23}
+#: the default FINGER_LOST_MARGIN: a finger this near an empty close met nothing
+FINGER_LOST_MARGIN = 0.06
 
 
 def empty_close(hand: HandState) -> float:
@@ -66,7 +70,7 @@ class GraspParams:
     """Parameters of the robust grasp, named after the chapter's (Sec. 3.3.1)."""
     pregrasp_type: str = param("none", choices=PREGRASP_TYPES,
                                doc="PREGRASP_TYPE: hand preshape before the grasp; none = keep the "
-                                   "current one")
+                                   "current one, default = the hand kind's own")
     pregrasp_size: float | None = param(None, lo=0.0, hi=1.0,
                                         doc="PREGRASP_SIZE: hand opening 0 (closed) .. 1 (open) before the "
                                             "grasp; None = keep the current opening")
@@ -99,7 +103,7 @@ class GraspParams:
     hold_check_s: float = param(0.2, unit="s", lo=0.0, hi=5.0,
                                 doc="the contacts must be sustained this long at the end for success")
     min_contacts: int = param(2, lo=1, hi=3, doc="fingers in contact needed to call the object held")
-    finger_lost_margin: float = param(0.06, lo=0.0, hi=0.5,
+    finger_lost_margin: float = param(FINGER_LOST_MARGIN, lo=0.0, hi=0.5,
                                       doc="a finger closed within this of the empty-close closure met "
                                           "nothing")
     finger_lost_gain: float = param(0.5, lo=0.0, hi=2.0,
@@ -144,7 +148,7 @@ class NaiveGraspParams:
     force_time_s: float = param(0.6, unit="s", lo=0.05, hi=10.0, doc="squeeze time before the judgement")
     hold_check_s: float = param(0.2, unit="s", lo=0.0, hi=5.0, doc="contacts sustained this long = held")
     min_contacts: int = param(2, lo=1, hi=3, doc="fingers in contact needed to call the object held")
-    finger_lost_margin: float = param(0.06, lo=0.0, hi=0.5,
+    finger_lost_margin: float = param(FINGER_LOST_MARGIN, lo=0.0, hi=0.5,
                                       doc="a finger within this of the empty-close closure holds nothing")
 
     def validate(self) -> None:
@@ -169,6 +173,20 @@ def finger_closures(hand: HandState) -> dict[str, float]:
                  for cj in kind.closing[f]]
         out[f] = float(np.mean(parts))
     return out
+
+
+#: the preshape's spread (rotation) joint has arrived within this (rad)
+SPREAD_TOL_RAD = 0.05
+
+
+def spread_arrived(hand: HandState) -> bool:
+    """Whether ``hand``'s spread (rotation) joint stands at its preshape's (True for a hand without one)."""
+    kind = hands.KINDS[hand.kind]
+    name = f"{hand.side}_hand_{kind.spread_joint}"
+    if kind.spread_joint is None or name not in hand.joint_names or hand.preshape not in kind.preshapes:
+        return True
+    q = hand.q[hand.joint_names.index(name)]
+    return abs(q - kind.preshapes[hand.preshape].spread_rad) < SPREAD_TOL_RAD
 
 
 def grasping_fingers(hand: HandState) -> tuple[str, ...]:
@@ -365,12 +383,19 @@ class Grasp(Primitive):
         p = self.params
         if p.pregrasp_type != "none":
             size = 1.0 if p.pregrasp_size is None else p.pregrasp_size
-            return self._enter(tick, "preshape", Commands(hand=_hand_cmd("preshape", preshape=p.pregrasp_type,
+            shape = self._preshape_name(tick)
+            return self._enter(tick, "preshape", Commands(hand=_hand_cmd("preshape", preshape=shape,
                                                                           aperture=size)))
         if p.pregrasp_size is not None:
             cmd = Commands(hand=_hand_cmd("aperture", aperture=p.pregrasp_size))
             return self._enter(tick, "preshape", cmd)
         return self._enter(tick, "approach", Commands(twist=STOP.twist, tare=True))
+
+    def _preshape_name(self, tick: Tick) -> str:
+        """PREGRASP_TYPE as the hand driver's preshape name (``default``: the hand kind's own)."""
+        if self.params.pregrasp_type == "default":
+            return hands.KINDS[tick.hand.kind].default_preshape
+        return self.params.pregrasp_type
 
     def terminate(self, tick, outcome) -> Commands:
         # keep whatever grip the fingers have: a success hands a held object to the next primitive
@@ -400,7 +425,8 @@ class Grasp(Primitive):
 
     def _preshape(self, tick: Tick, w: np.ndarray) -> Commands:
         target = self.params.pregrasp_size
-        arrived = target is None or abs(tick.hand.aperture - target) < 0.03
+        # a preshape that turns the spread opens the fingers first: the opening alone has not arrived
+        arrived = (target is None or abs(tick.hand.aperture - target) < 0.03) and spread_arrived(tick.hand)
         if (arrived and self._in_phase_s(tick) > 0.3) or self._in_phase_s(tick) > 3.0:
             self.start_pos = np.array(tick.arm.ee_pose[:3])
             self.origin = self.start_pos.copy()

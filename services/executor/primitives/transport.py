@@ -57,8 +57,11 @@ from services.executor.primitive import (
     cell_model,
     param,
 )
+from services.executor.primitives.grasp import FINGER_LOST_MARGIN, holding
 
 COLLISION = "collision"
+#: a carry (HOLDING) whose hand no longer holds the object
+OBJECT_LOST = "object_lost"
 #: Weight of the rotation error (rad) against the position error (m) in the progress measure (m/rad):
 #: a hand-sized lever.
 ROTATION_WEIGHT_M = 0.1
@@ -146,6 +149,12 @@ class TransportParams:
     planning_time_s: float = param(2.0, unit="s", lo=0.05, hi=60.0, doc="planner budget (wall clock)")
     max_plans: int = param(3, lo=1, hi=20, doc="plans per leg before failure")
     seed: int = param(0, lo=0, hi=2**31 - 1, doc="seed of the planner's sampling")
+    holding: bool = param(False, doc="HOLDING: the hand carries an object: OBJECT_LOST ends the move when "
+                                     "the hand has not held it (the grasp's judge: HOLD_MIN_CONTACTS fingers "
+                                     "in contact, short of an empty close) for HOLD_LOST_S")
+    hold_min_contacts: int = param(2, lo=1, hi=3, doc="HOLD_MIN_CONTACTS: fingers in contact that hold")
+    hold_lost_s: float = param(0.3, unit="s", lo=0.0, hi=10.0,
+                               doc="HOLD_LOST_S: a hold missing this long is lost (contacts flicker)")
     tare: bool = param(True, doc="re-zero the wrist at the start: a held object's weight and the grip's "
                                  "reaction are no collision, nor is their going away (a lift-off); "
                                  "FORCE_THRESHOLD then counts what new contacts add")
@@ -195,7 +204,7 @@ class Transport(Primitive):
     name = "transport"
     implementation = "transport_cartesian_planned"
     Params = TransportParams
-    events = (*(e.value for e in BaseEvent), COLLISION)
+    events = (*(e.value for e in BaseEvent), COLLISION, OBJECT_LOST)
     requires = ("arm_velocity", "arm_trajectory", "wrist_ft")
 
     def initialise(self, tick: Tick) -> Commands:
@@ -227,6 +236,7 @@ class Transport(Primitive):
         self._traj_sent_tick = 0
         self._traj_seen = False
         self.measurements = {"plans": 0.0}
+        self._held_ns = tick.stamp_ns  # last tick the hand held the object (HOLDING)
         self._error = self._check_fixed_axes(tick)
         if self._error is None:
             self._start_leg(tick)
@@ -311,11 +321,31 @@ class Transport(Primitive):
                            measurements={"force_n": force, "leg": float(self.leg),
                                          "wrench_change_n": float(np.linalg.norm(tick.arm.wrench[:3]))},
                            outputs={"contact_pose": tick.arm.ee_pose, "wrench": tick.arm.wrench})
+        lost = self._lost(tick)
+        if lost is not None:
+            return lost
         if self.phase == "planning":
             return self._planning_tick(tick)
         if self.phase == "executing":
             return self._executing_tick(tick)
         return self._online_tick(tick)
+
+    def _lost(self, tick: Tick) -> Outcome | None:
+        """HOLDING: OBJECT_LOST once the hand has not held the object for HOLD_LOST_S; else None."""
+        p = self.params
+        if not p.holding or tick.hand is None:
+            return None
+        if holding(tick.hand, FINGER_LOST_MARGIN, p.hold_min_contacts):
+            self._held_ns = tick.stamp_ns
+            return None
+        gone_s = (tick.stamp_ns - self._held_ns) * 1e-9
+        if gone_s < p.hold_lost_s:
+            return None
+        on = [f.name for f in tick.hand.fingers if f.in_contact]
+        return Outcome(OBJECT_LOST, f"transport: the object is no longer held ({gone_s:.2f} s; fingers in "
+                                    f"contact: {', '.join(on) or 'none'}, {p.hold_min_contacts} needed); "
+                                    f"arm stopped", measurements={"leg": float(self.leg)},
+                       outputs={"contact_pose": tick.arm.ee_pose})
 
     def _online_tick(self, tick: Tick) -> Commands | Outcome:
         p, leg = self.params, self.legs[self.leg]
