@@ -298,10 +298,13 @@ def grasp_and_lift(c: Cell, scenario: str, primitive: str, offset_m: float = 0.0
     result = c.run(primitive, approach=approach, timeout_s=60.0, **params)
     if result.event != "success":
         phases = [f.phase for f in c.feedback_of(result.execution_id)]
+        seq = [ph for i, ph in enumerate(phases) if i == 0 or ph != phases[i - 1]]
+        end_xy = np.array(c.state().ee_pose[:2])
         result = dataclasses.replace(result, message=(
-            f"{result.message} [hand xy {hand_xy.round(4).tolist()} vs object xy "
-            f"{before[:2].round(4).tolist()}, "
-            f"approach xy {np.round(approach[:2], 4).tolist()}; phases {sorted(set(phases))}]"))
+            f"{result.message} [hand xy {hand_xy.round(4).tolist()} -> {end_xy.round(4).tolist()} "
+            f"vs object xy {before[:2].round(4).tolist()}, "
+            f"approach xy {np.round(approach[:2], 4).tolist()}; phases {seq}; measurements "
+            f"{ {k: round(v, 4) for k, v in result.measurements.items()} }; outputs {result.outputs_json}]"))
     c.lift()
     after = c.object_pose()
     return result, float(after[2] - before[2])
@@ -336,15 +339,10 @@ def recorded(cell: Cell, execution_id: str) -> tuple[list[str], list[dict]]:
         time.sleep(0.5)
 
 
-#: The off-axis grasp over Zenoh failed in 2 of 7 suite runs on 2026-12-12 (the grasp "closed on nothing"),
-#: then passed 10 runs in a row.  Out of CI until that is found; make test-unstable runs it.  (The plan test
-#: that failed with it is back: the unscrew tests before it left the Barrett in its pinch, which the plan's
-#: grasp kept; its grasp now takes the hand's own preshape, and the carry checks the hold.)
-UNSTABLE_CYLINDER = pytest.mark.unstable
-
-
-@UNSTABLE_CYLINDER
 def test_grasp_aligns_on_an_off_axis_cylinder_and_the_trace_shows_it(cell):
+    # (it failed 3 in 19 runs, 2026-12-12/13: after one alignment a fingertip on the rim, 2 cm off the axis,
+    # read a lever of 3.0 cm and 0.050 N m, both on the edge of the grasp's band and threshold; those are
+    # 2.5 cm and 0.03 N m now)
     result, rose = grasp_and_lift(cell, "grasp_cylinder", "grasp", offset_m=OFFSET_M)
     assert result.event == "success", result.message
     corrections = json.loads(result.outputs_json)["corrections"]

@@ -79,10 +79,11 @@ class GraspParams:
                                          "contact, and the "
                                          "dead band of the sliding grasp (Eq. 3.2)")
     torque_threshold_nm: float = param(
-        0.05, unit="N m", lo=0.001, hi=10.0,
+        0.03, unit="N m", lo=0.001, hi=10.0,
         doc="TORQUE_THRESHOLD on T_y (Eq. 3.1). The chapter's 5 N m suits its real sensor; a 2 N touch at a "
             "Barrett fingertip (5 cm off the palm centre) makes only 0.1 N m on the simulated sensor, and an "
-            "idle, tared sensor reads below 0.01 N m, so 0.05 N m separates the two")
+            "idle, tared sensor reads below 0.01 N m. 0.03 N m separates the two with margin: a pad's 2 N "
+            "touch on a rim reads 1.6 N and 0.05 N m on the wrist (measured), which 0.05 missed now and then")
     grasp_direction: tuple[float, ...] = param((0.0, 0.0, 1.0), length=3, lo=-1.0, hi=1.0,
                                                doc="GRASP_DIRECTION: approach direction in the hand frame")
     max_distance_m: float = param(0.2, unit="m", lo=0.0, hi=1.0,
@@ -111,10 +112,11 @@ class GraspParams:
                                         "between the touching fingers and the lost one")
     max_finger_lost: int = param(2, lo=0, hi=10, doc="finger-lost corrections allowed")
     max_alignments: int = param(10, lo=0, hi=1000, doc="alignment corrections allowed before giving up on it")
-    align_band_m: float = param(0.03, unit="m", lo=0.0, hi=0.2,
+    align_band_m: float = param(0.025, unit="m", lo=0.0, hi=0.2,
                                 doc="a contact whose lever |T_y| / |F| is within this of the palm centre is "
                                     "centred (ours: the Barrett's fingertips stand 5 cm off it, so a table "
-                                    "under all three reads 1.7 cm)")
+                                    "under all three reads 1.7 cm; a fingertip on the 7 cm cylinder's rim "
+                                    "2 cm off its axis reads 3.0 cm, which a 3 cm band missed now and then)")
     align_step_m: float = param(0.01, unit="m", lo=0.001, hi=0.1,
                                 doc="sideways travel of one alignment correction (ours: the simulated "
                                     "contact releases within a millimetre of backing off, before Eq. 3.1 "
