@@ -45,11 +45,17 @@ nodes:
       carry_clearance_m: 0.0
       grasp_max_alignments: 3  # measured: 10 corrections took the hand 4 to 7 cm sideways, onto a wall
       carry_force_threshold_n: 30.0  # measured: 15.6 N lifting a ball whose fingers rub on a wall
+      # straight up to over the approach first: the planner models the fingers open and no held object, so it
+      # refused starts low in the box ("within the clearance"), and its joint paths need not lift straight
+      carry_online_legs: 1
     on: {success: look, failure: let_go}
   # a failed attempt leaves the hand down in the box, where perception would see it, perhaps with a finger
   # caught on a wall or an object still held: open the hand, get out, then look again
   - id: let_go
     primitive: release
+    # the hand opens in 2 s; one that has not in 10 has a finger caught (measured: 60 s to the timeout, twice
+    # in one run), which waiting does not free: the back-off and the climb out do
+    params: {timeout_s: 10.0}
     on: {default: back_off}
   # (its force threshold well over what the 5 cm/s start reads on the wrist, ~3 N: it stops only on a real
   # collision, and a hand left within the planner's clearance of a wall or the table gets clear of it first)
@@ -63,4 +69,13 @@ nodes:
     primitive: transport
     params: {target: $inputs.place_approach, waypoints: $nodes.look.outputs.carry_waypoints, obstacles: $inputs.walls,
              planner_clearance_m: 0.0}  # as the carry's
-    on: {success: look, default: failure}
+    on: {success: look, default: climb_out}
+  # the way out failed: the planner refused a start it models within a wall's clearance (its fingers open), or
+  # the path met a wall or an object.  The on-line controller alone takes the hand straight up to over the
+  # approach, the way it came in, then out again; a bound, or a climb that fails too, ends the plan
+  - id: climb_out
+    primitive: transport
+    max_visits: $inputs.max_attempts
+    # (a finger caught under an object read 30.1 N lifting it: it comes up with the hand, or slips off)
+    params: {target: $nodes.look.outputs.above, use_planner: false, force_threshold_n: 50.0}
+    on: {success: out_of_view, default: failure, max_visits: failure}

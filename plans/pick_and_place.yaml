@@ -15,6 +15,10 @@ inputs:
   grasp_preshape: {type: string, default: none,
                    doc: "the grasp's PREGRASP_TYPE: none keeps the hand's current preshape; pinch suits a hand
                          whose finger circle is narrower than the object (the SDH2 on the 7 cm cylinder)"}
+  carry_online_legs: {type: integer, default: 0,
+                      doc: "the carry's first legs run straight by the on-line controller (transport's
+                           online_legs): 1 lifts the object straight up to the first carry waypoint (out of
+                           a box), where a planned path might swing it into a wall"}
   carry_force_threshold_n: {type: number, default: 15.0,
                             doc: "the carry's collision threshold (N, transport's FORCE_THRESHOLD): an object lifted
                                   out from among others drags on them"}
@@ -33,7 +37,8 @@ nodes:
   - id: carry
     primitive: transport
     params: {target: $inputs.place_approach, waypoints: $inputs.carry_waypoints, obstacles: $inputs.obstacles,
-             planner_clearance_m: $inputs.carry_clearance_m, force_threshold_n: $inputs.carry_force_threshold_n}
+             planner_clearance_m: $inputs.carry_clearance_m, force_threshold_n: $inputs.carry_force_threshold_n,
+             online_legs: $inputs.carry_online_legs}
     on: {success: put_down, collision: failure, default: failure}
   - id: put_down
     primitive: place

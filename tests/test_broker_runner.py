@@ -55,7 +55,7 @@ def test_pick_and_place_runs_its_nodes_in_order_with_the_inputs_bound():
     assert ex.calls[1][1] == {"approach": A, "pregrasp_size": 1.0, "max_alignments": 10,
                               "pregrasp_type": "none"}
     assert ex.calls[2][1] == {"target": B, "waypoints": [], "obstacles": [],  # the inputs' defaults
-                              "planner_clearance_m": 0.01, "force_threshold_n": 15.0}
+                              "planner_clearance_m": 0.01, "force_threshold_n": 15.0, "online_legs": 0}
     entered = [e.name for e in events if e.kind == "entered"]
     assert entered == ["to_object", "grasp", "carry", "put_down", "let_go"]
     assert events[-1].kind == "outcome" and events[-1].name == "success"
@@ -261,7 +261,8 @@ def _found(x: float) -> NodeResult:
     above = [x, 0.0, 1.08, 0.0, 1.0, 0.0, 0.0]
     return NodeResult(
         "found",
-        outputs={"approach": approach, "approach_waypoints": [above], "carry_waypoints": [above], "count": 1},
+        outputs={"approach": approach, "approach_waypoints": [above], "carry_waypoints": [above],
+                 "above": above, "count": 1},
     )
 
 
@@ -292,6 +293,45 @@ def test_empty_box_repeats_its_pick_and_place_until_none_is_left():
     assert names[failed + 1:failed + 5] == ["release", "explore", "transport", "approach_vector"]
     assert ex.calls[failed + 2][1]["direction"] == [0, 0, 1] and ex.calls[failed + 3][1]["target"] == B
     assert [e.name for e in events if e.kind == "outcome"][-1] == "success"
+
+
+def test_a_failed_way_out_of_the_box_climbs_straight_up_and_tries_again():
+    """A failed pick whose way out fails (the planner refuses its start; then a path meets a wall): the hand
+    climbs to over the approach by the on-line controller alone and goes out from there; the plan goes on."""
+    refused = NodeResult("failure", "transport: planning failed: the start configuration is already within "
+                                    "the clearance of an obstacle or the table (0.0 m)")
+    script = {
+        "approach_vector": [_found(0.40), _found(0.45), NodeResult("none_left")],
+        "grasp": [NodeResult("no_contact"), NodeResult("success")],
+        # to_object, out_of_view (refused), climb_out, out_of_view (a wall), climb_out, out_of_view
+        "transport": [NodeResult("success"), refused, NodeResult("success"),
+                      NodeResult("collision", "transport: ||F|| = 38 N >= 30 N"), NodeResult("success")],
+    }
+    ex = ScriptedExecutor(**script)
+    assert PlanRun(library_task("empty_box"), tasks.Library(), EMPTY_BOX_INPUTS).run(ex) == "success"
+    names = [name for name, _ in ex.calls]
+    assert names[:9] == ["approach_vector", "transport", "grasp", "release", "explore",
+                         "transport", "transport", "transport", "transport"]
+    above = [0.40, 0.0, 1.08, 0.0, 1.0, 0.0, 0.0]
+    climbs = [p for name, p in ex.calls if name == "transport" and p.get("use_planner") is False]
+    assert len(climbs) == 2 and all(p["target"] == above and "obstacles" not in p for p in climbs)
+    # a hand that does not open in 10 s has a finger caught: the back-off and the climb free it, not waiting
+    assert ex.calls[3] == ("release", {"timeout_s": 10.0})
+    assert names.count("approach_vector") == 3 and names.count("grasp") == 2  # a second pick, none left
+
+
+def test_a_way_out_that_keeps_failing_ends_the_plan():
+    out_and_climb = [NodeResult("failure"), NodeResult("success")] * 40  # the way out fails, the climb not
+    ex = ScriptedExecutor(approach_vector=[_found(0.4)], grasp=[NodeResult("no_contact")],
+                          transport=[NodeResult("success"), *out_and_climb])
+    inputs = {**EMPTY_BOX_INPUTS, "max_attempts": 3}
+    assert PlanRun(library_task("empty_box"), tasks.Library(), inputs).run(ex) == "failure"
+    climbs = [p for name, p in ex.calls if name == "transport" and p.get("use_planner") is False]
+    assert len(climbs) == 3  # climb_out's max_visits
+    ex = ScriptedExecutor(approach_vector=[_found(0.4)], grasp=[NodeResult("no_contact")],
+                          transport=[NodeResult("success"), NodeResult("failure"), NodeResult("collision")])
+    assert PlanRun(library_task("empty_box"), tasks.Library(), EMPTY_BOX_INPUTS).run(ex) == "failure"
+    assert [name for name, _ in ex.calls][-2:] == ["transport", "transport"]  # the climb failed too: the end
 
 
 def test_a_loop_past_max_visits_ends_by_its_edge():

@@ -22,7 +22,7 @@ from common.messages import DetectReply, ObjectCluster
 from services.broker.runner import NodeResult, PlanRun
 from services.executor import vocabulary
 from services.executor.harness import InProcessCell
-from services.executor.primitives.perception import FINGERTIP_M
+from services.executor.primitives.perception import FINGERTIP_M, MAX_SIDE_SHIFT_M
 from services.experiment.box_truth import box_of, objects_in_box
 from services.perception.local import LocalPerception
 from services.tools.box_inputs import box_inputs
@@ -95,18 +95,71 @@ def test_near_a_wall_the_fingers_open_along_it(cell, x, y, along):
             assert abs(hand_x["xy".index(along)]) == pytest.approx(1.0, abs=1e-6), (pick, seed, hand_x)
 
 
+def _room(point, axis) -> float:
+    """Room (m) from ``point`` (2,) to the edge of BOX's xy along ``axis`` (2,), both ways."""
+    lo, hi = np.array(BOX["bounds_min"][:2]), np.array(BOX["bounds_max"][:2])
+    p = np.asarray(point, dtype=float)
+    return min((np.where(d > 0, hi, lo)[i] - p[i]) / d[i] for d in (axis, -axis) for i in range(2)
+               if abs(d[i]) > 1e-9)
+
+
 def test_in_a_corner_the_approach_turns_to_the_most_room(cell):
     # both of the object's approaches diagonal, neither with room along its hand x: the hand turns
     reply = DetectReply(stamp_ns=1, clusters=(_cluster(0.435, -0.073, 0.84, yaw=math.radians(-43)),))
     out = _detect(cell, _Port(reply), pick="random", **BOX)
     approach = out.outputs["approach"]
-    hand_x = quat_to_rot(approach[3:])[:2, 0]
-    assert np.allclose(approach[:2], (0.435, -0.073), atol=POSE_TOL_M)
-    lo, hi = np.array(BOX["bounds_min"][:2]), np.array(BOX["bounds_max"][:2])
-    p = np.array(approach[:2])
-    room = min((np.where(d > 0, hi, lo)[i] - p[i]) / d[i] for d in (hand_x, -hand_x) for i in range(2)
-               if abs(d[i]) > 1e-9)
-    assert room >= 0.06  # the finger_room_m default: now it fits
+    hand_x, hand_y = quat_to_rot(approach[3:])[:2, 0], quat_to_rot(approach[3:])[:2, 1]
+    assert _room(approach[:2], hand_x) >= 0.06  # the finger_room_m default: now it fits
+    # and moved along its hand y only, off the wall there, for the fingers standing off that axis
+    moved = np.subtract(approach[:2], (0.435, -0.073))
+    assert abs(float(moved @ hand_x)) < POSE_TOL_M and 0 < np.linalg.norm(moved) <= MAX_SIDE_SHIFT_M
+    assert _room(approach[:2], hand_y) >= 0.04 - POSE_TOL_M  # finger_room_y_m's default
+
+
+def test_an_elongated_object_by_a_wall_is_approached_along_it_moved_off_the_wall_on_its_hand_y(cell):
+    """A toy hammer lying by the +y wall, its length along x: no room to close across it, the fingers close
+    along it, the hand moved along its y (toward the middle) to keep f1 and f2 off the wall; in the middle,
+    across it, not moved."""
+    def hammer(y):
+        c = dataclasses.replace(_cluster(0.5, y, 0.785, yaw=math.pi / 2), extent=(0.12, 0.07, 0.024))
+        return DetectReply(stamp_ns=1, clusters=(c,))
+
+    for seed in range(3):
+        out = _detect(cell, _Port(hammer(0.065)), pick="random", seed=seed, **BOX).outputs["approach"]
+        assert abs(quat_to_rot(out[3:])[0, 0]) == pytest.approx(1.0, abs=1e-6)  # along it (x)
+        assert out[:2] == pytest.approx([0.5, BOX["bounds_max"][1] - 0.04], abs=POSE_TOL_M)
+        out = _detect(cell, _Port(hammer(0.0)), pick="random", seed=seed, **BOX).outputs["approach"]
+        assert abs(quat_to_rot(out[3:])[1, 0]) == pytest.approx(1.0, abs=1e-6)  # across it (y)
+        assert out[:2] == pytest.approx([0.5, 0.0], abs=POSE_TOL_M)
+    # a ball by the wall merged with an object beside it: approached over its top, off the footprint centre;
+    # the footprint is not the ball's, and the hand is not moved off it
+    merged = dataclasses.replace(hammer(0.065).clusters[0], centroid=(0.5, 0.03, 0.76))
+    out = _detect(cell, _Port(DetectReply(stamp_ns=1, clusters=(merged,))), pick="random", **BOX)
+    # (along the wall; only moved along its hand y to keep f1 and f2 off the wall: 4 cm of room, not 3)
+    assert abs(quat_to_rot(out.outputs["approach"][3:])[0, 0]) == pytest.approx(1.0, abs=1e-6)
+    assert out.outputs["approach"][:2] == pytest.approx([0.5, BOX["bounds_max"][1] - 0.04], abs=POSE_TOL_M)
+    # ... and in the middle, its retries (later snapshots) draw either approach
+    merged = dataclasses.replace(hammer(0.0).clusters[0], centroid=(0.5, -0.03, 0.76))
+    reply = DetectReply(stamp_ns=1, clusters=(merged,))
+    yaws = {round(abs(quat_to_rot(_detect(cell, _Port(reply, [k]), pick="random", **BOX)
+                                  .outputs["approach"][3:])[0, 0]), 6) for k in range(1, 9)}
+    assert yaws == {0.0, 1.0}
+
+
+def test_the_fingers_off_the_hand_x_are_kept_off_the_walls(cell):
+    """Approaches 3 cm from a wall met a contact 2 cm down, at its top (Dec. 2026): the hand moves along its
+    y, up to MAX_SIDE_SHIFT_M, for finger_room_y_m; farther than that, it stays."""
+    for y, expected in ((0.07, 0.055), (0.09, 0.09)):
+        reply = DetectReply(stamp_ns=1, clusters=(_cluster(0.5, y, 0.8, yaw=0.0),))
+        for seed in range(4):
+            out = _detect(cell, _Port(reply), pick="random", seed=seed, **BOX).outputs["approach"]
+            hand_x = quat_to_rot(out[3:])[:2, 0]
+            assert abs(hand_x[0]) == pytest.approx(1.0, abs=1e-6)  # along the wall (its room)
+            assert out[:2] == pytest.approx([0.5, expected], abs=POSE_TOL_M), (y, seed)
+    reply = DetectReply(stamp_ns=1, clusters=(_cluster(0.5, 0.0, 0.8, yaw=0.0),))
+    for seed in range(4):  # in the middle, either yaw, not moved
+        out = _detect(cell, _Port(reply), pick="random", seed=seed, **BOX).outputs["approach"]
+        assert out[:2] == pytest.approx([0.5, 0.0], abs=POSE_TOL_M)
 
 
 def test_the_fingertips_stay_over_the_walls(cell):

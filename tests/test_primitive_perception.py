@@ -175,6 +175,9 @@ def test_random_strategy_draws_top_approaches_inside_the_region_and_retries_diff
         assert quat_to_rot(hand[3:])[2, 2] == pytest.approx(-1.0)
         assert o["error_m"] == (0.0, 0.0, 0.0) and o["strategy"] == "random"
     assert len({o["seed"] for o in outs}) == 3  # later attempts draw anew (the tick's stamp)
+    for o in outs:  # the pose over the approach, alone too: a plan's way back up after a failed pick
+        assert o["above"] == o["approach_waypoints"][0] == o["carry_waypoints"][0]
+        assert np.allclose(np.subtract(o["above"], o["approach"]), [0, 0, 0.08, 0, 0, 0, 0], atol=POSE_TOL)
     assert len({tuple(o["approach"]) for o in outs}) == 3
 
 

@@ -103,6 +103,33 @@ def test_reaches_a_target_15_cm_away_on_line(side):
     assert np.max(np.abs(cell.tick_of(side).arm.qd)) < STOPPED_RAD_S
 
 
+#: An on-line leg's hand stays within this of the straight line from its start to its end (m).
+STRAIGHT_TOL_M = 0.005
+
+
+def test_a_leg_asked_on_line_goes_straight_however_long():
+    """A 20 cm lift (the carry out of a box, up to over the grasp) by the on-line controller, not planned;
+    the target after it is planned as usual."""
+    cell = InProcessCell("empty")
+    start = np.array(cell.tick_of("right").arm.ee_pose[:3])
+    up = _offset_target(cell, "right", (0.0, 0.0, 0.2))
+    far = _offset_target(cell, "right", (-0.1, 0.25, 0.17))
+    rec = Recorder(cell, "right")
+    prim, run = _run(cell, "right", {"target": far, "waypoints": [up], "online_legs": 1, "timeout_s": 20.0},
+                     rec)
+    assert run.outcome.event == "success", run.outcome
+    assert run.phases[0] == "online" and "planning" in run.phases and prim.measurements["plans"] == 1
+    lift = np.array(rec.positions[:run.phases.index("planning")])
+    d = (np.array(up[:3]) - start) / np.linalg.norm(np.array(up[:3]) - start)
+    off_line = (lift - start) - np.outer((lift - start) @ d, d)
+    assert np.max(np.linalg.norm(off_line, axis=1)) < STRAIGHT_TOL_M
+    assert float((lift[-1] - start) @ d) > 0.2 - prim.params.waypoint_tolerance_m - WAYPOINT_TOL_M
+    _assert_at(cell, "right", far)
+    cell = InProcessCell("empty")  # the same lift by default: planned
+    prim, run = _run(cell, "right", {"target": up, "timeout_s": 20.0})
+    assert run.outcome.event == "success" and run.phases[0] == "planning", run.outcome
+
+
 def test_the_approach_vector_is_the_target_when_no_target_is_given():
     cell = InProcessCell("empty")
     approach = _offset_target(cell, "right", (-0.03, 0.03, -0.03))

@@ -44,6 +44,14 @@ ROOM_YAW_STEPS = 12
 #: (measured in the box: a sponge (9 x 6 x 3 cm) and a toy hammer lying flat are held closing across,
 #: never along, where the fingertips land on their top and close over them).
 ELONGATED_RATIO = 1.25
+#: The approach moves this far at most along its hand y to keep the fingers standing off that axis (the
+#: Barrett's f1 and f2) over the floor, not a wall's top (m): they close along the hand x, so the object stays
+#: between them (Dec. 2026: grasps 3 cm from a wall met a contact 2 cm down, at the walls' top height, then
+#: closed on nothing, 8 times in one run; the wall is our reading of it, not measured).
+MAX_SIDE_SHIFT_M = 0.03
+#: An approach point this near the cluster's footprint centre is one object's (perception approaches merged
+#: objects over the top of the highest, off the centre), m.
+ONE_OBJECT_TOL_M = 1e-3
 
 
 class _Asking(Primitive):
@@ -149,6 +157,10 @@ class DetectObjectsParams:
     finger_room_m: float = param(0.06, unit="m", lo=0.0, hi=0.5,
                                  doc="room inside the region wanted along the hand x, both ways, at the "
                                      "approach (the open Barrett's fingers stand 5 cm off its centre on x)")
+    finger_room_y_m: float = param(0.04, unit="m", lo=0.0, hi=0.5,
+                                   doc="room wanted along the hand y, both ways (the Barrett's f1 and f2 "
+                                       "stand 2.5 cm off its centre on y, 1 cm wide); the approach moves "
+                                       "along y for it, up to MAX_SIDE_SHIFT_M")
     fingertip_m: float | None = param(None, unit="m", lo=0.0, hi=0.5,
                                       doc="fingertips past the hand frame; None: the hand kind's")
     query_timeout_s: float = param(10.0, unit="s", lo=0.1, hi=120.0, doc="wall seconds for the answer")
@@ -222,18 +234,38 @@ class DetectObjects(_Asking):
             return max(objects, key=lambda c: c.top_z)
         return min(objects, key=lambda c: float(np.linalg.norm(np.array(c.centroid) - self.origin)))
 
-    def _room(self, approach: tuple[float, ...]) -> float:
-        """Room (m) along the approach's hand x, both ways, from its point to the edge of the region's xy."""
-        x = quat_to_rot(approach[3:])[:2, 0]
+    def _room(self, approach: tuple[float, ...], one_way: np.ndarray | None = None, axis: int = 0) -> float:
+        """Room (m) along the approach's hand x (``axis`` 1: its hand y), both ways (or only along ``one_way``
+        (3,)), from its point to the edge of the region's xy."""
+        x = quat_to_rot(approach[3:])[:2, axis]
         p = np.asarray(approach[:2], dtype=float)
         lo, hi = np.asarray(self.params.bounds_min[:2]), np.asarray(self.params.bounds_max[:2])
         room = math.inf
-        for d in (x, -x):
+        for d in ((x, -x) if one_way is None else (np.asarray(one_way)[:2],)):
             for i in range(2):
                 if abs(d[i]) > 1e-9:
                     edge = hi[i] if d[i] > 0 else lo[i]
                     room = min(room, max(float((edge - p[i]) / d[i]), 0.0))
         return room
+
+    def _clear_sides(self, approach: tuple[float, ...]) -> tuple[float, ...]:
+        """``approach`` moved along its hand y, away from the nearer edge of the region, by what its fingers
+        lack of ``finger_room_y_m`` there; as it is when that is more than :data:`MAX_SIDE_SHIFT_M` or the
+        other side then lacks the room.  (Along the hand x it is never moved: the fingers close along it, and
+        moved, they closed off the object's middle -- a sponge 3.6 cm from a wall, Dec. 2026.)"""
+        y = quat_to_rot(approach[3:])[:, 1]
+        y = np.array([y[0], y[1], 0.0])
+        want = self.params.finger_room_y_m
+        for d in (y, -y):
+            ahead = self._room(approach, one_way=d, axis=1)
+            if ahead >= want:
+                continue
+            shift = want - ahead
+            moved = (*(np.asarray(approach[:3]) - shift * d).tolist(), *approach[3:])
+            if shift <= MAX_SIDE_SHIFT_M + 1e-9 and self._room(moved, axis=1) >= want - 1e-9:
+                return moved
+            return approach
+        return approach
 
     def _roomiest_turn(self, approach: tuple[float, ...]) -> tuple[float, ...]:
         """The top approach at ``approach``'s point turned about the vertical to the hand x with the most room
@@ -250,17 +282,25 @@ class DetectObjects(_Asking):
                        rng: np.random.Generator) -> tuple[float, ...]:
         """The approach vector to take of the cluster's.
 
-        The fingers open widest along the hand x: of the approaches that leave ``finger_room_m`` inside the
-        region along it (all of them on an open table; near a box's wall, those along the wall), or else
-        the roomiest turned to the hand x with the most room (near a corner): an elongated footprint
-        (:data:`ELONGATED_RATIO`) takes perception's first, across its narrow side, when it fits; otherwise
-        a random pick draws one, the others take the one whose hand x is nearest the current (least wrist
-        turn; x and -x close the same fingers, so the sign does not count).
+        Each approach first moves along its hand y, if need be, to leave ``finger_room_y_m`` to the region's
+        edge (:meth:`_clear_sides`).  The fingers open widest along the hand x: of the approaches that leave
+        ``finger_room_m`` inside the region along it (all of them on an open table; near a box's wall, those
+        along the wall), or else the roomiest turned to the hand x with the most room (near a corner): an
+        elongated footprint (:data:`ELONGATED_RATIO`) of one object takes perception's first, across its
+        narrow side, when it fits; otherwise a random pick draws one, the others take the one whose hand x
+        is nearest the current (least wrist turn; x and -x close the same fingers, so the sign does not
+        count).
         """
-        rooms = [self._room(a) for a in cluster.approaches]
-        fits = [a for a, r in zip(cluster.approaches, rooms, strict=True) if r >= self.params.finger_room_m]
-        candidates = fits or [self._roomiest_turn(cluster.approaches[int(np.argmax(rooms))])]
-        if fits and fits[0] == cluster.approaches[0] and footprint_elongation(cluster) >= ELONGATED_RATIO:
+        approaches = [self._clear_sides(a) for a in cluster.approaches]
+        rooms = [self._room(a) for a in approaches]
+        fits = [a for a, r in zip(approaches, rooms, strict=True) if r >= self.params.finger_room_m]
+        turn = cluster.approaches[int(np.argmax(rooms))]  # turned at its own point, then moved
+        candidates = fits or [self._clear_sides(self._roomiest_turn(turn))]
+        # over the top of one of several merged objects (off the footprint centre), the footprint is not that
+        # object's and its elongation says nothing of it: the draw decides, and varies a retry (a rubber duck
+        # merged with the toy hammer was approached the same way 4 times running, Dec. 2026)
+        alone = math.dist(cluster.approaches[0][:2], cluster.centroid[:2]) < ONE_OBJECT_TOL_M
+        if alone and fits and fits[0] == approaches[0] and footprint_elongation(cluster) >= ELONGATED_RATIO:
             return fits[0]  # perception's first approach closes the fingers across the narrow side
         if self.params.pick == "random":
             return candidates[int(rng.integers(len(candidates)))]

@@ -82,6 +82,8 @@ class ApproachVectorParams:
     min_points: int = param(30, lo=1, hi=100_000, doc="vision: clusters with fewer points are not objects")
     finger_room_m: float = param(0.06, unit="m", lo=0.0, hi=0.5,
                                  doc="vision: room wanted along the hand x at the approach (detect_objects')")
+    finger_room_y_m: float = param(0.04, unit="m", lo=0.0, hi=0.5,
+                                   doc="vision: room wanted along the hand y (detect_objects')")
     clearance_m: float = param(0.015, unit="m", lo=0.0, hi=0.3, doc="fingertips this far above the object")
     above_m: float = param(0.08, unit="m", lo=0.0, hi=0.5, doc="the waypoint above the approach")
     fingertip_m: float | None = param(None, unit="m", lo=0.0, hi=0.5,
@@ -124,6 +126,7 @@ class ApproachVector(Primitive):
     """One approach vector by a strategy of Sec. 3.4.3, with the chapter's error if asked.
 
     Events: ``found`` (outputs ``approach``, ``approach_waypoints`` / ``carry_waypoints`` (``[above]``),
+    ``above`` (the pose ``above_m`` over the approach: a plan's way out of the box after a failed pick),
     ``strategy``, ``seed`` (the one drawn with), ``error_m`` (3,), ``error_rad`` (3,); vision adds
     detect_objects' ``centroid``, ``extent``, ``count``; exploration ``contact_point`` and ``explored_m``),
     ``none_left`` (vision: no cluster; exploration: a whole trajectory without a contact), ``failure``
@@ -165,6 +168,7 @@ class ApproachVector(Primitive):
         return {"bounds_min": p.bounds_min, "bounds_max": p.bounds_max, "pick": p.pick, "seed": p.seed,
                 "min_points": p.min_points, "clearance_m": p.clearance_m, "above_m": p.above_m,
                 "over_z_m": 0.0 if p.top_m is None else max(p.top_m, 0.0), "finger_room_m": p.finger_room_m,
+                "finger_room_y_m": p.finger_room_y_m,
                 "fingertip_m": self.fingertip, "query_timeout_s": p.query_timeout_s}
 
     # ------------------------------------------------------------ lifecycle
@@ -239,7 +243,7 @@ class ApproachVector(Primitive):
         return Outcome("found", f"{self.params.strategy}: {what}",
                        measurements={**self.measurements, **sizes},
                        outputs={"approach": approach, "approach_waypoints": [above],
-                                "carry_waypoints": [above], "strategy": self.params.strategy,
+                                "carry_waypoints": [above], "above": above, "strategy": self.params.strategy,
                                 "seed": int(self.draw_seed),
                                 "error_m": tuple(dp.tolist()), "error_rad": tuple(dr.tolist()), **extra})
 

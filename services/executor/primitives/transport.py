@@ -10,8 +10,9 @@ braking bound so that it stops on the target.  OBSTACLES add a Khatib repulsion 
 (never to the angular one: the hand keeps its orientation while avoiding).  WAYPOINTS are passed
 through in order (within ``waypoint_tolerance_m``, without stopping), then the target.
 
-Each leg (to the next waypoint or to the target) farther than PLANNING_DISTANCE_LIMIT, or an on-line
-leg that stops making progress (a local minimum of the field), is handed to the joint-space planner
+Each leg (to the next waypoint or to the target) farther than PLANNING_DISTANCE_LIMIT (but the first
+``online_legs``), or an on-line leg that stops making progress (a local minimum of the field), is handed
+to the joint-space planner
 (:mod:`services.executor.planning`: OMPL BKPIECE1 or RRT-Connect, collision-checked against the cell
 model plus the declared obstacles) in a worker thread (``update`` never blocks: the arm is held with
 zero twists meanwhile); the path is executed as a joint trajectory by the arm driver with the force
@@ -111,6 +112,11 @@ class TransportParams:
         0.03, unit="m", lo=0.0, hi=10.0,
         doc="PLANNING_DISTANCE_LIMIT: a leg longer than this is planned in joint space")
     use_planner: bool = param(True, doc="False: on-line control only (a local minimum ends in failure)")
+    online_legs: int = param(
+        0, lo=0, hi=100,
+        doc="the first this many legs run by the on-line controller whatever their length (a straight lift "
+            "out of a box to a waypoint over the grasp: a planned joint path need not stay straight, nor "
+            "does the planner model a held object); one caught in a local minimum is still planned")
     position_tolerance_m: float = param(0.005, unit="m", lo=1e-4, hi=0.1, doc="success: position error below")
     orientation_tolerance_rad: float = param(0.03, unit="rad", lo=1e-3, hi=1.0,
                                              doc="success: orientation error below")
@@ -277,7 +283,8 @@ class Transport(Primitive):
         leg.best, leg.best_tick = math.inf, tick.tick
         # with Cartesian limits the on-line controller keeps them exactly: a planned path (bounded by
         # joint speeds that keep them, and so slower) only when it is caught in a local minimum
-        far = dist > self.params.planning_distance_limit_m and not self.constrained
+        far = dist > self.params.planning_distance_limit_m and not self.constrained \
+            and self.leg >= self.params.online_legs
         if far and self._can_plan():
             self._start_planning(tick)
         else:
