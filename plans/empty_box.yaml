@@ -78,4 +78,12 @@ nodes:
     max_visits: $inputs.max_attempts
     # (a finger caught under an object read 30.1 N lifting it: it comes up with the hand, or slips off)
     params: {target: $nodes.look.outputs.above, use_planner: false, force_threshold_n: 50.0}
+    on: {success: out_of_view, default: to_centre, max_visits: failure}
+  # the climb met a wall (or stalled on it): a finger caught on it, or pressed against it, drags up it (measured: 51 N and 84 N,
+  # each ending a run with objects left).  Up and inward to over the box's middle leaves the wall, whichever
+  # it is; from there the way out again
+  - id: to_centre
+    primitive: transport
+    max_visits: $inputs.max_attempts
+    params: {target: $nodes.look.outputs.over_centre, use_planner: false, force_threshold_n: 50.0}
     on: {success: out_of_view, default: failure, max_visits: failure}

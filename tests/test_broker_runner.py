@@ -262,7 +262,7 @@ def _found(x: float) -> NodeResult:
     return NodeResult(
         "found",
         outputs={"approach": approach, "approach_waypoints": [above], "carry_waypoints": [above],
-                 "above": above, "count": 1},
+                 "above": above, "over_centre": [0.45, 0.0, 1.08, 0.0, 1.0, 0.0, 0.0], "count": 1},
     )
 
 
@@ -320,6 +320,28 @@ def test_a_failed_way_out_of_the_box_climbs_straight_up_and_tries_again():
     assert names.count("approach_vector") == 3 and names.count("grasp") == 2  # a second pick, none left
 
 
+def test_a_climb_that_meets_a_wall_goes_up_and_inward_to_over_the_box_middle_and_the_plan_goes_on():
+    """A hand caught on a wall: the way out is refused, the straight climb collides (84 N measured): the hand
+    goes to over the box's middle by the on-line controller (up and away from any wall), then out."""
+    refused = NodeResult("failure", "transport: planning failed: the start configuration is already within "
+                                    "the clearance of an obstacle or the table (0.0 m)")
+    script = {
+        "approach_vector": [_found(0.40), _found(0.45), NodeResult("none_left")],
+        "grasp": [NodeResult("no_contact"), NodeResult("success")],
+        # to_object, out_of_view (refused), climb_out (a wall), to_centre, out_of_view
+        "transport": [NodeResult("success"), refused, NodeResult("collision", "transport: ||F|| = 84 N"),
+                      NodeResult("success"), NodeResult("success")],
+    }
+    ex = ScriptedExecutor(**script)
+    assert PlanRun(library_task("empty_box"), tasks.Library(), EMPTY_BOX_INPUTS).run(ex) == "success"
+    moves = [p for name, p in ex.calls if name == "transport"]
+    assert moves[2]["target"] == [0.40, 0.0, 1.08, 0.0, 1.0, 0.0, 0.0]  # the climb, to over the approach
+    assert moves[3]["target"] == [0.45, 0.0, 1.08, 0.0, 1.0, 0.0, 0.0] and moves[3]["use_planner"] is False
+    assert moves[4]["target"] == B  # then out of view, and the next look
+    names = [name for name, _ in ex.calls]
+    assert names.count("approach_vector") == 3 and names.count("grasp") == 2
+
+
 def test_a_way_out_that_keeps_failing_ends_the_plan():
     out_and_climb = [NodeResult("failure"), NodeResult("success")] * 40  # the way out fails, the climb not
     ex = ScriptedExecutor(approach_vector=[_found(0.4)], grasp=[NodeResult("no_contact")],
@@ -329,9 +351,12 @@ def test_a_way_out_that_keeps_failing_ends_the_plan():
     climbs = [p for name, p in ex.calls if name == "transport" and p.get("use_planner") is False]
     assert len(climbs) == 3  # climb_out's max_visits
     ex = ScriptedExecutor(approach_vector=[_found(0.4)], grasp=[NodeResult("no_contact")],
-                          transport=[NodeResult("success"), NodeResult("failure"), NodeResult("collision")])
+                          transport=[NodeResult("success"), NodeResult("failure"), NodeResult("collision"),
+                                     NodeResult("collision")])
     assert PlanRun(library_task("empty_box"), tasks.Library(), EMPTY_BOX_INPUTS).run(ex) == "failure"
-    assert [name for name, _ in ex.calls][-2:] == ["transport", "transport"]  # the climb failed too: the end
+    # the climb failed too, and the way to over the box's middle: the end
+    assert [name for name, _ in ex.calls][-3:] == ["transport", "transport", "transport"]
+    assert ex.calls[-1][1]["target"] == _found(0.4).outputs["over_centre"]
 
 
 def test_a_loop_past_max_visits_ends_by_its_edge():

@@ -22,7 +22,15 @@ from common.messages import DetectReply, ObjectCluster
 from services.broker.runner import NodeResult, PlanRun
 from services.executor import vocabulary
 from services.executor.harness import InProcessCell
-from services.executor.primitives.perception import FINGERTIP_M, MAX_SIDE_SHIFT_M
+from services.executor.primitives.perception import (
+    ACROSS_SLIDE_M,
+    ACROSS_TURN_RAD,
+    CLOSE_ROOM_SLACK_M,
+    CLOSE_SHIFT_GAP_M,
+    FINGER_FACE_M,
+    FINGERTIP_M,
+    MAX_SIDE_SHIFT_M,
+)
 from services.experiment.box_truth import box_of, objects_in_box
 from services.perception.local import LocalPerception
 from services.tools.box_inputs import box_inputs
@@ -128,22 +136,79 @@ def test_an_elongated_object_by_a_wall_is_approached_along_it_moved_off_the_wall
         out = _detect(cell, _Port(hammer(0.065)), pick="random", seed=seed, **BOX).outputs["approach"]
         assert abs(quat_to_rot(out[3:])[0, 0]) == pytest.approx(1.0, abs=1e-6)  # along it (x)
         assert out[:2] == pytest.approx([0.5, BOX["bounds_max"][1] - 0.04], abs=POSE_TOL_M)
-        out = _detect(cell, _Port(hammer(0.0)), pick="random", seed=seed, **BOX).outputs["approach"]
+        out = _detect(cell, _Port(hammer(0.0)), pick="nearest", seed=seed, **BOX).outputs["approach"]
         assert abs(quat_to_rot(out[3:])[1, 0]) == pytest.approx(1.0, abs=1e-6)  # across it (y)
         assert out[:2] == pytest.approx([0.5, 0.0], abs=POSE_TOL_M)
+        out = _detect(cell, _Port(hammer(0.0)), pick="random", seed=seed, **BOX).outputs["approach"]
+        assert abs(quat_to_rot(out[3:])[1, 0]) >= math.cos(ACROSS_TURN_RAD) - 1e-9  # across it, or nearly
+        assert abs(out[0] - 0.5) <= ACROSS_SLIDE_M + POSE_TOL_M
+        assert out[1] == pytest.approx(0.0, abs=POSE_TOL_M)
     # a ball by the wall merged with an object beside it: approached over its top, off the footprint centre;
-    # the footprint is not the ball's, and the hand is not moved off it
+    # the footprint is not the ball's, nor are its axes: the hand is not moved off it along its x, and its
+    # retries (later snapshots) turn it to any yaw with the fingers' room
     merged = dataclasses.replace(hammer(0.065).clusters[0], centroid=(0.5, 0.03, 0.76))
-    out = _detect(cell, _Port(DetectReply(stamp_ns=1, clusters=(merged,))), pick="random", **BOX)
-    # (along the wall; only moved along its hand y to keep f1 and f2 off the wall: 4 cm of room, not 3)
-    assert abs(quat_to_rot(out.outputs["approach"][3:])[0, 0]) == pytest.approx(1.0, abs=1e-6)
-    assert out.outputs["approach"][:2] == pytest.approx([0.5, BOX["bounds_max"][1] - 0.04], abs=POSE_TOL_M)
-    # ... and in the middle, its retries (later snapshots) draw either approach
+    reply = DetectReply(stamp_ns=1, clusters=(merged,))
+    outs = [_detect(cell, _Port(reply, [k]), pick="random", **BOX).outputs["approach"] for k in range(1, 13)]
+    for out in outs:
+        hand_x = quat_to_rot(out[3:])[:2, 0]
+        assert _room(out[:2], hand_x) >= 0.06 - POSE_TOL_M  # finger_room_m's default
+        moved = np.subtract(out[:2], (0.5, 0.065))  # only along its hand y, for f1 and f2
+        assert abs(float(moved @ hand_x)) < POSE_TOL_M
+        assert np.linalg.norm(moved) <= MAX_SIDE_SHIFT_M + POSE_TOL_M
+    assert len({round(float(quat_to_rot(o[3:])[0, 0]), 6) for o in outs}) >= 2
+    # ... and in the middle, its retries draw perception's approaches and the turns between them
     merged = dataclasses.replace(hammer(0.0).clusters[0], centroid=(0.5, -0.03, 0.76))
     reply = DetectReply(stamp_ns=1, clusters=(merged,))
     yaws = {round(abs(quat_to_rot(_detect(cell, _Port(reply, [k]), pick="random", **BOX)
-                                  .outputs["approach"][3:])[0, 0]), 6) for k in range(1, 9)}
-    assert yaws == {0.0, 1.0}
+                                  .outputs["approach"][3:])[0, 0]), 6) for k in range(1, 25)}
+    assert {0.0, 1.0} <= yaws and len(yaws) >= 4, yaws
+
+
+def test_retries_of_merged_objects_turn_the_hand_to_every_yaw_with_room(cell):
+    """Over the top of merged objects the footprint's axes are not the top object's: a random pick's retries
+    draw the hand's yaw from every turn (ROOM_YAW_STEPS) that leaves the fingers their room, not only
+    perception's two (a duck leaning on the toy hammer took the same approach 9 times, Dec. 2026)."""
+    c = _cluster(0.47, -0.05, 0.86, yaw=math.radians(-38))
+    merged = dataclasses.replace(c, centroid=(0.45, 0.0, 0.79), extent=(0.2, 0.107, 0.046))
+    reply = DetectReply(stamp_ns=1, clusters=(merged,))
+    outs = [_detect(cell, _Port(reply, [k]), pick="random", **BOX).outputs["approach"] for k in range(1, 25)]
+    yaws = {round(math.degrees(math.atan2(*quat_to_rot(o[3:])[1::-1, 0])) % 180.0, 3) for o in outs}
+    assert len(yaws) >= 3, yaws
+    for o in outs:
+        assert _room(o[:2], quat_to_rot(o[3:])[:2, 0]) >= 0.06 - POSE_TOL_M
+
+
+def test_a_flat_object_near_a_wall_is_still_closed_across_moved_off_the_wall_on_its_hand_x(cell):
+    """A sponge (9 x 6 cm) lying 4.3 cm from the region's +y edge, its length along x: along its length the
+    fingertips land on its top and close over it (8 times in one run, Dec. 2026); across it the open fingers
+    lack 1.7 cm of finger_room_m, so the hand moves off the wall along its x as far as the sponge stays
+    between the fingers (CLOSE_SHIFT_GAP_M from their inner faces)."""
+    width = 0.061
+    sponge = dataclasses.replace(_cluster(0.5, 0.052, 0.78, yaw=math.pi / 2), extent=(0.091, width, 0.028))
+    shift = 0.06 - FINGER_FACE_M - width / 2 - CLOSE_SHIFT_GAP_M  # finger_room_m's default
+    reply = DetectReply(stamp_ns=1, clusters=(sponge,))
+    out = _detect(cell, _Port(reply), pick="nearest", **BOX).outputs["approach"]
+    assert abs(quat_to_rot(out[3:])[1, 0]) == pytest.approx(1.0, abs=1e-6)  # across it (y)
+    assert out[:2] == pytest.approx([0.5, 0.052 - shift], abs=POSE_TOL_M)
+    for k in range(1, 13):  # a random pick's retries: its variants, all across it with the room
+        out = _detect(cell, _Port(reply, [k]), pick="random", **BOX).outputs["approach"]
+        hand_x = quat_to_rot(out[3:])[:2, 0]
+        assert abs(hand_x[1]) >= math.cos(ACROSS_TURN_RAD) - 1e-9, k
+        assert _room(out[:2], hand_x) >= 0.06 - CLOSE_ROOM_SLACK_M - POSE_TOL_M, k
+
+
+def test_retries_of_an_elongated_object_vary_the_grasp_across_it(cell):
+    """A still world repeats a failed grasp exactly (a toy hammer by a wall, the same approach 10 times, Dec.
+    2026): a random pick's retries draw the approach across it, or it moved ACROSS_SLIDE_M along the object,
+    or turned ACROSS_TURN_RAD; another pick keeps the one across it."""
+    hammer = dataclasses.replace(_cluster(0.5, 0.0, 0.785, yaw=math.pi / 2), extent=(0.12, 0.07, 0.024))
+    reply = DetectReply(stamp_ns=1, clusters=(hammer,))
+    outs = {tuple(np.round(_detect(cell, _Port(reply, [k]), pick="random", **BOX).outputs["approach"], 9))
+            for k in range(1, 25)}
+    assert len(outs) == 5, outs  # perception's across, two moves, two turns
+    base = _detect(cell, _Port(reply, [7]), pick="nearest", **BOX).outputs["approach"]
+    assert [_detect(cell, _Port(reply, [k]), pick="nearest", **BOX).outputs["approach"] for k in (1, 2)] == \
+        [base, base]
 
 
 def test_the_fingers_off_the_hand_x_are_kept_off_the_walls(cell):

@@ -19,7 +19,7 @@ from common.geometry import down_rotation, quat_to_rot, rot_to_quat
 from common.messages import CapReply, DetectReply, ObjectCluster
 from services.executor.harness import InProcessCell
 from services.executor.primitive import ParamError, Registry
-from services.executor.primitives.perception import FINGERTIP_M, DetectCap, DetectObjects
+from services.executor.primitives.perception import ACROSS_TURN_RAD, FINGERTIP_M, DetectCap, DetectObjects
 
 HELD_STILL_M = 1e-3  # the hand moves less than this while the primitive waits for the answer
 POSE_TOL = 1e-9
@@ -181,6 +181,21 @@ def test_random_strategy_draws_top_approaches_inside_the_region_and_retries_diff
     assert len({tuple(o["approach"]) for o in outs}) == 3
 
 
+def test_every_approach_vector_gives_the_way_up_to_over_the_regions_middle():
+    """``over_centre``: over the region's middle at the height of ``above``, the approach's orientation (a
+    plan's way out for a hand caught on a wall: inward and up, away from any of them)."""
+    from services.executor.primitives.strategies import ApproachVector
+
+    cell = InProcessCell("empty")
+    port = ScriptedPort(DetectReply(stamp_ns=1, clusters=(cluster(0.45, 0.06, 0.82),)))
+    for strategy in ("random", "vision"):
+        o = run_in(cell, ApproachVector, {"strategy": strategy, "bounds_min": BOX_MIN, "bounds_max": BOX_MAX,
+                                          "seed": 3}, port)[0].outcome.outputs
+        middle = [(BOX_MIN[i] + BOX_MAX[i]) / 2 for i in range(2)]
+        assert np.allclose(o["over_centre"], [*middle, o["above"][2], *o["approach"][3:]], atol=POSE_TOL)
+    assert not np.allclose(o["over_centre"][:2], o["approach"][:2], atol=0.01)  # not over the object
+
+
 def test_vision_strategy_with_the_chapters_error_stays_within_its_ranges():
     from services.executor.primitives.strategies import ApproachVector
 
@@ -188,7 +203,9 @@ def test_vision_strategy_with_the_chapters_error_stays_within_its_ranges():
     port = ScriptedPort(DetectReply(stamp_ns=1, clusters=(top,)))
     for error, (dp_max, dr_max) in {"sec_3_4_1": (0.05, math.radians(15)), "sec_3_4_2": (0.015, 0.0)}.items():
         for seed in range(5):
-            out = run(ApproachVector, {"strategy": "vision", "error": error, "seed": seed}, port)[0].outcome
+            # (the nearest pick: a random one of this elongated cluster draws among variants of the approach)
+            out = run(ApproachVector, {"strategy": "vision", "error": error, "seed": seed, "pick": "nearest"},
+                      port)[0].outcome
             assert out.event == "found", out.message
             dp, dr = np.array(out.outputs["error_m"]), np.array(out.outputs["error_rad"])
             assert np.all(np.abs(dp) <= dp_max) and np.all(np.abs(dr) <= dr_max + 1e-12)
@@ -207,8 +224,8 @@ def test_vision_strategy_with_the_chapters_error_stays_within_its_ranges():
 
 
 def test_an_elongated_object_is_always_approached_across_its_narrow_side():
-    """A flat sponge is held closing across it: perception's first approach, whatever the random draw; a
-    round footprint leaves the draw both."""
+    """A flat sponge is held closing across it: perception's first approach, or a variant of it turned by no
+    more than ACROSS_TURN_RAD, whatever the random draw; a round footprint leaves the draw both."""
     cell = InProcessCell("empty")
 
     def hand_x_of(extent, seed):
@@ -218,6 +235,7 @@ def test_an_elongated_object_is_always_approached_across_its_narrow_side():
         assert out.event == "found", out.message
         return tuple(np.round(np.abs(quat_to_rot(out.outputs["approach"][3:])[:2, 0]), 6))
 
-    first = tuple(np.round(np.abs(quat_to_rot(cluster(0.5, 0.0, 0.79).approaches[0][3:])[:2, 0]), 6))
-    assert {hand_x_of((0.09, 0.06, 0.03), seed) for seed in range(6)} == {first}
+    first = np.abs(quat_to_rot(cluster(0.5, 0.0, 0.79).approaches[0][3:])[:2, 0])
+    for seed in range(6):
+        assert float(np.dot(hand_x_of((0.09, 0.06, 0.03), seed), first)) >= math.cos(ACROSS_TURN_RAD) - 1e-6
     assert len({hand_x_of((0.06, 0.06, 0.06), seed) for seed in range(6)}) == 2

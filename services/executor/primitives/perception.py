@@ -49,6 +49,18 @@ ELONGATED_RATIO = 1.25
 #: between them (Dec. 2026: grasps 3 cm from a wall met a contact 2 cm down, at the walls' top height, then
 #: closed on nothing, 8 times in one run; the wall is our reading of it, not measured).
 MAX_SIDE_SHIFT_M = 0.03
+#: An elongated object's approach across its narrow side, by a wall, moves along its hand x off the wall so
+#: far that the object keeps this gap to the open fingers' inner faces (m), which stand FINGER_FACE_M inside
+#: ``finger_room_m`` (the Barrett's pads 5 cm off its centre, 1 cm thick, and a margin); it is taken if its
+#: room then falls short of ``finger_room_m`` by no more than CLOSE_ROOM_SLACK_M (the region stands 1.5 cm
+#: inside the walls: the open fingers' outer faces still clear the wall by 5 mm, and close away from it).
+CLOSE_SHIFT_GAP_M = 0.005
+FINGER_FACE_M = 0.015
+CLOSE_ROOM_SLACK_M = 0.015
+#: The variants of an elongated object's approach across it, drawn by a random pick's retries: moved this far
+#: along the object (m), or turned this much about the vertical (rad).
+ACROSS_SLIDE_M = 0.02
+ACROSS_TURN_RAD = math.radians(15.0)
 #: An approach point this near the cluster's footprint centre is one object's (perception approaches merged
 #: objects over the top of the highest, off the centre), m.
 ONE_OBJECT_TOL_M = 1e-3
@@ -108,12 +120,18 @@ def kind_default(table, embodiment, override, where: str):
         raise ParamError(f"{where}: no default for hand kind {embodiment.hand_kind!r}; give it") from None
 
 
-def footprint_elongation(cluster: ObjectCluster) -> float:
-    """Length over width of the cluster's horizontal footprint: the extents along its two most horizontal
-    principal axes (1 for a round footprint)."""
+def footprint_sides(cluster: ObjectCluster) -> tuple[float, float]:
+    """(long, short) sides of the cluster's horizontal footprint, m: the extents along its two most
+    horizontal principal axes."""
     axes = np.asarray(cluster.axes, dtype=float).reshape(3, 3)  # columns: the eigenvectors
     horizontal = np.argsort(-np.linalg.norm(axes[:2, :], axis=0))[:2]
     long_side, short_side = sorted((float(cluster.extent[j]) for j in horizontal), reverse=True)
+    return long_side, short_side
+
+
+def footprint_elongation(cluster: ObjectCluster) -> float:
+    """Length over width of the cluster's horizontal footprint (1 for a round footprint)."""
+    long_side, short_side = footprint_sides(cluster)
     return long_side / short_side if short_side > 1e-6 else math.inf
 
 
@@ -267,6 +285,46 @@ class DetectObjects(_Asking):
             return approach
         return approach
 
+    def _clear_closing(self, approach: tuple[float, ...], width_m: float) -> tuple[float, ...] | None:
+        """``approach`` moved along its hand x, away from the nearer edge of the region, toward the room its
+        fingers want (``finger_room_m``), as far as the object (``width_m`` across, m, centred under it) stays
+        between the open fingers (their inner faces :data:`FINGER_FACE_M` inside the room, with
+        :data:`CLOSE_SHIFT_GAP_M` to spare); None when the room is still short of ``finger_room_m`` less
+        :data:`CLOSE_ROOM_SLACK_M`, or the other side then lacks it."""
+        x = quat_to_rot(approach[3:])[:, 0]
+        x = np.array([x[0], x[1], 0.0])
+        want = self.params.finger_room_m
+        allowed = max(want - FINGER_FACE_M - width_m / 2 - CLOSE_SHIFT_GAP_M, 0.0)
+        for d in (x, -x):
+            lack = want - self._room(approach, one_way=d)
+            if lack <= 0:
+                continue
+            moved = (*(np.asarray(approach[:3]) - min(lack, allowed) * d).tolist(), *approach[3:])
+            return moved if self._room(moved) >= want - CLOSE_ROOM_SLACK_M - 1e-9 else None
+        return approach
+
+    def _across_variants(self, approach: tuple[float, ...]) -> list[tuple[float, ...]]:
+        """``approach`` moved :data:`ACROSS_SLIDE_M` either way along its hand y (along the elongated object:
+        the fingers close across another part of it) and turned :data:`ACROSS_TURN_RAD` either way about the
+        vertical, those that keep ``finger_room_m`` less :data:`CLOSE_ROOM_SLACK_M` along the hand x and
+        ``finger_room_y_m`` along the hand y."""
+        rot = quat_to_rot(approach[3:])
+        y = np.array([rot[0, 1], rot[1, 1], 0.0])
+        yaw = math.atan2(rot[1, 0], rot[0, 0])
+        point = np.asarray(approach[:3], dtype=float)
+        out = [(*(point + s * ACROSS_SLIDE_M * y).tolist(), *approach[3:]) for s in (-1, 1)]
+        out += [(*approach[:3], *rot_to_quat(down_rotation(yaw + s * ACROSS_TURN_RAD)).tolist())
+                for s in (-1, 1)]
+        want_x, want_y = self.params.finger_room_m - CLOSE_ROOM_SLACK_M, self.params.finger_room_y_m
+        return [a for a in out if self._room(a) >= want_x - 1e-9 and self._room(a, axis=1) >= want_y - 1e-9]
+
+    def _roomy_turns(self, approach: tuple[float, ...]) -> list[tuple[float, ...]]:
+        """The top approaches at ``approach``'s point turned about the vertical in ``ROOM_YAW_STEPS`` steps
+        over a half turn, each moved by :meth:`_clear_sides`, with ``finger_room_m`` along the hand x."""
+        yaws = (math.pi * k / ROOM_YAW_STEPS for k in range(ROOM_YAW_STEPS))
+        turns = [self._clear_sides((*approach[:3], *rot_to_quat(down_rotation(y)).tolist())) for y in yaws]
+        return [a for a in turns if self._room(a) >= self.params.finger_room_m]
+
     def _roomiest_turn(self, approach: tuple[float, ...]) -> tuple[float, ...]:
         """The top approach at ``approach``'s point turned about the vertical to the hand x with the most room
         (in ``ROOM_YAW_STEPS`` steps over a half turn; the approach itself when none has more)."""
@@ -287,9 +345,10 @@ class DetectObjects(_Asking):
         ``finger_room_m`` inside the region along it (all of them on an open table; near a box's wall, those
         along the wall), or else the roomiest turned to the hand x with the most room (near a corner): an
         elongated footprint (:data:`ELONGATED_RATIO`) of one object takes perception's first, across its
-        narrow side, when it fits; otherwise a random pick draws one, the others take the one whose hand x
-        is nearest the current (least wrist turn; x and -x close the same fingers, so the sign does not
-        count).
+        narrow side, when it fits or fits once moved off a wall along its hand x (:meth:`_clear_closing`);
+        otherwise a random pick draws one (over merged objects, from the turns with room too:
+        :meth:`_roomy_turns`), the others take the one whose hand x is nearest the current (least wrist
+        turn; x and -x close the same fingers, so the sign does not count).
         """
         approaches = [self._clear_sides(a) for a in cluster.approaches]
         rooms = [self._room(a) for a in approaches]
@@ -300,9 +359,25 @@ class DetectObjects(_Asking):
         # object's and its elongation says nothing of it: the draw decides, and varies a retry (a rubber duck
         # merged with the toy hammer was approached the same way 4 times running, Dec. 2026)
         alone = math.dist(cluster.approaches[0][:2], cluster.centroid[:2]) < ONE_OBJECT_TOL_M
-        if alone and fits and fits[0] == approaches[0] and footprint_elongation(cluster) >= ELONGATED_RATIO:
-            return fits[0]  # perception's first approach closes the fingers across the narrow side
+        if alone and footprint_elongation(cluster) >= ELONGATED_RATIO:
+            # perception's first approach closes the fingers across the narrow side; along the long side the
+            # fingertips land on a flat object's top and close over it (a sponge 4 cm from a wall, 8 times in
+            # a run, Dec. 2026): by a wall, the hand moves off it along its x while the object fits between
+            across = fits[0] if fits and fits[0] == approaches[0] else \
+                self._clear_closing(approaches[0], footprint_sides(cluster)[1])
+            if across is not None:
+                if self.params.pick != "random":
+                    return across
+                # a retry (a later snapshot) draws one of its variants, still across: the same grasp of a
+                # still world fails the same way (a toy hammer by a wall, 10 times in a run, Dec. 2026)
+                variants = [across, *self._across_variants(across)]
+                return variants[int(rng.integers(len(variants)))]
         if self.params.pick == "random":
+            if not alone:
+                # nor do its axes say how to turn the hand: every turn with the room is drawn from, so a retry
+                # turns the fingers elsewhere around the top (a duck leaning on the toy hammer: the same
+                # approach, a fingertip on the head, 9 times in a run, Dec. 2026)
+                candidates = candidates + self._roomy_turns(cluster.approaches[0])
             return candidates[int(rng.integers(len(candidates)))]
         x_now = quat_to_rot(tick.arm.ee_pose[3:])[:, 0]
         return max(candidates, key=lambda a: abs(float(quat_to_rot(a[3:])[:, 0] @ x_now)))

@@ -127,6 +127,8 @@ class ApproachVector(Primitive):
 
     Events: ``found`` (outputs ``approach``, ``approach_waypoints`` / ``carry_waypoints`` (``[above]``),
     ``above`` (the pose ``above_m`` over the approach: a plan's way out of the box after a failed pick),
+    ``over_centre`` (``above``'s height and orientation over the region's centre: the way out of a hand
+    caught on a wall, inward and up),
     ``strategy``, ``seed`` (the one drawn with), ``error_m`` (3,), ``error_rad`` (3,); vision adds
     detect_objects' ``centroid``, ``extent``, ``count``; exploration ``contact_point`` and ``explored_m``),
     ``none_left`` (vision: no cluster; exploration: a whole trajectory without a contact), ``failure``
@@ -239,11 +241,14 @@ class ApproachVector(Primitive):
         hand = hand + dp
         approach = _pose(hand, rot)
         above = _pose(hand + [0.0, 0.0, self.params.above_m], rot)
+        centre = (np.array(self.params.bounds_min[:2]) + np.array(self.params.bounds_max[:2])) / 2
+        over_centre = _pose(np.array([*centre, above[2]]), rot)
         sizes = {"error_m": float(np.linalg.norm(dp)), "error_rad": float(np.linalg.norm(dr))}
         return Outcome("found", f"{self.params.strategy}: {what}",
                        measurements={**self.measurements, **sizes},
                        outputs={"approach": approach, "approach_waypoints": [above],
-                                "carry_waypoints": [above], "above": above, "strategy": self.params.strategy,
+                                "carry_waypoints": [above], "above": above, "over_centre": over_centre,
+                                "strategy": self.params.strategy,
                                 "seed": int(self.draw_seed),
                                 "error_m": tuple(dp.tolist()), "error_rad": tuple(dr.tolist()), **extra})
 
