@@ -16,6 +16,10 @@ inputs:
                    doc: "the grasp's PREGRASP_TYPE: default is the hand's own preshape (not whatever ran before),
                          none keeps the current one; pinch suits a hand whose finger circle is narrower than the
                          object (the SDH2 on the 7 cm cylinder)"}
+  carry_online_legs: {type: integer, default: 0,
+                      doc: "the carry's first legs run straight by the on-line controller (transport's
+                           online_legs): 1 lifts the object straight up to the first carry waypoint (out of
+                           a box), where a planned path might swing it into a wall"}
   carry_force_threshold_n: {type: number, default: 15.0,
                             doc: "the carry's collision threshold (N, transport's FORCE_THRESHOLD): an object lifted
                                   out from among others drags on them"}
@@ -35,6 +39,7 @@ nodes:
     primitive: transport
     params: {target: $inputs.place_approach, waypoints: $inputs.carry_waypoints, obstacles: $inputs.obstacles,
              planner_clearance_m: $inputs.carry_clearance_m, force_threshold_n: $inputs.carry_force_threshold_n,
+             online_legs: $inputs.carry_online_legs,
              holding: true}  # an object that slips out ends the carry (object_lost), not a place of nothing
     on: {success: put_down, collision: failure, object_lost: failure, default: failure}
   - id: put_down
