@@ -318,19 +318,24 @@ class DetectObjects(_Asking):
         want_x, want_y = self.params.finger_room_m - CLOSE_ROOM_SLACK_M, self.params.finger_room_y_m
         return [a for a in out if self._room(a) >= want_x - 1e-9 and self._room(a, axis=1) >= want_y - 1e-9]
 
-    def _roomy_turns(self, approach: tuple[float, ...]) -> list[tuple[float, ...]]:
+    @staticmethod
+    def _turns(approach: tuple[float, ...]) -> list[tuple[float, ...]]:
         """The top approaches at ``approach``'s point turned about the vertical in ``ROOM_YAW_STEPS`` steps
-        over a half turn, each moved by :meth:`_clear_sides`, with ``finger_room_m`` along the hand x."""
-        yaws = (math.pi * k / ROOM_YAW_STEPS for k in range(ROOM_YAW_STEPS))
-        turns = [self._clear_sides((*approach[:3], *rot_to_quat(down_rotation(y)).tolist())) for y in yaws]
+        over a half turn."""
+        return [(*approach[:3], *rot_to_quat(down_rotation(math.pi * k / ROOM_YAW_STEPS)).tolist())
+                for k in range(ROOM_YAW_STEPS)]
+
+    def _roomy_turns(self, approach: tuple[float, ...]) -> list[tuple[float, ...]]:
+        """:meth:`_turns` of ``approach``, each moved by :meth:`_clear_sides`, with ``finger_room_m`` along
+        the hand x."""
+        turns = [self._clear_sides(a) for a in self._turns(approach)]
         return [a for a in turns if self._room(a) >= self.params.finger_room_m]
 
     def _roomiest_turn(self, approach: tuple[float, ...]) -> tuple[float, ...]:
-        """The top approach at ``approach``'s point turned about the vertical to the hand x with the most room
-        (in ``ROOM_YAW_STEPS`` steps over a half turn; the approach itself when none has more)."""
+        """Of :meth:`_turns` of ``approach``, the one whose hand x has the most room (the approach itself
+        when none has more)."""
         best, best_room = approach, self._room(approach)
-        for k in range(ROOM_YAW_STEPS):
-            turned = (*approach[:3], *rot_to_quat(down_rotation(math.pi * k / ROOM_YAW_STEPS)).tolist())
+        for turned in self._turns(approach):
             room = self._room(turned)
             if room > best_room + 1e-9:
                 best, best_room = turned, room
