@@ -50,6 +50,8 @@ EMPTY_CLOSE = {"barrett": 0.62, "sdh2": 0.99}
 #: every pad reads as contact
 EMPTY_CLOSE_OF_PRESHAPE = {("sdh2", "pinch"): 0.23}
 #: the default FINGER_LOST_MARGIN: a finger this near an empty close met nothing
+#: fingers in contact needed to call an object held (the grasps' and the carry's default)
+MIN_CONTACTS = 2
 FINGER_LOST_MARGIN = 0.06
 
 
@@ -103,7 +105,7 @@ class GraspParams:
                                 doc="time the force adaptation runs before the grasp is judged")
     hold_check_s: float = param(0.2, unit="s", lo=0.0, hi=5.0,
                                 doc="the contacts must be sustained this long at the end for success")
-    min_contacts: int = param(2, lo=1, hi=3, doc="fingers in contact needed to call the object held")
+    min_contacts: int = param(MIN_CONTACTS, lo=1, hi=3, doc="fingers in contact that hold the object")
     finger_lost_margin: float = param(FINGER_LOST_MARGIN, lo=0.0, hi=0.5,
                                       doc="a finger closed within this of the empty-close closure met "
                                           "nothing")
@@ -149,7 +151,7 @@ class NaiveGraspParams:
     close_timeout_s: float = param(5.0, unit="s", lo=0.1, hi=60.0, doc="longest close")
     force_time_s: float = param(0.6, unit="s", lo=0.05, hi=10.0, doc="squeeze time before the judgement")
     hold_check_s: float = param(0.2, unit="s", lo=0.0, hi=5.0, doc="contacts sustained this long = held")
-    min_contacts: int = param(2, lo=1, hi=3, doc="fingers in contact needed to call the object held")
+    min_contacts: int = param(MIN_CONTACTS, lo=1, hi=3, doc="fingers in contact that hold the object")
     finger_lost_margin: float = param(FINGER_LOST_MARGIN, lo=0.0, hi=0.5,
                                       doc="a finger within this of the empty-close closure holds nothing")
 

@@ -58,7 +58,7 @@ from services.executor.primitive import (
     cell_model,
     param,
 )
-from services.executor.primitives.grasp import FINGER_LOST_MARGIN, holding
+from services.executor.primitives.grasp import FINGER_LOST_MARGIN, MIN_CONTACTS, holding
 
 COLLISION = "collision"
 #: a carry (HOLDING) whose hand no longer holds the object
@@ -158,7 +158,7 @@ class TransportParams:
     holding: bool = param(False, doc="HOLDING: the hand carries an object: OBJECT_LOST ends the move when "
                                      "the hand has not held it (the grasp's judge: HOLD_MIN_CONTACTS fingers "
                                      "in contact, short of an empty close) for HOLD_LOST_S")
-    hold_min_contacts: int = param(2, lo=1, hi=3, doc="HOLD_MIN_CONTACTS: fingers in contact that hold")
+    hold_min_contacts: int = param(MIN_CONTACTS, lo=1, hi=3, doc="HOLD_MIN_CONTACTS: fingers that hold")
     hold_lost_s: float = param(0.3, unit="s", lo=0.0, hi=10.0,
                                doc="HOLD_LOST_S: a hold missing this long is lost (contacts flicker)")
     tare: bool = param(True, doc="re-zero the wrist at the start: a held object's weight and the grip's "
