@@ -25,6 +25,7 @@ SUBCOMMANDS: dict[str, str] = {
     "status": "services.broker.cli",
     "plans": "services.broker.cli",
     "cancel": "services.broker.cli",
+    "experiment": "services.experiment.cli",
 }
 
 

@@ -18,6 +18,8 @@ BENCHES = [
      "tests.bench.bench_primitives"),
     ("make demo (one empty_box run of the whole cell, vision strategy)", "tests.bench.bench_demo"),
     ("empty_box per approach-vector strategy (in process, one seed)", "tests.bench.bench_strategies"),
+    ("mp experiment grasp (trials per wall minute on 1 and 2 cells, real-time factor)",
+     "tests.bench.bench_experiment"),
 ]
 
 

@@ -1,0 +1,198 @@
+"""``mp experiment NAME``: run one of the chapter's experiments over real cells and report it.
+
+::
+
+    mp experiment grasp [--trials 10] [--cells 1] [--seed 0] [-o DIR]     # Sec. 3.4.1: 400 trials
+    mp experiment grasp --trials 1 --objects cylinder,stapler            # a few
+    mp experiment grasp --seed 0 --trial grasp/robust+error/stapler/03   # one trial again, alone
+    mp experiment ablation --trials 10                                   # each correction on its own
+    mp experiment report -o DIR                                          # report.md and plots again
+
+By default the harness starts a Zenoh router and K cells (``exp0`` .. ``exp<K-1>``) of services from
+``deploy/compose.yaml`` on this machine, and stops them at the end.  ``--router EP`` uses a router whose
+cells are already up instead (``--cell-names``, or ``exp0`` ..), e.g. cells on other machines started with
+``mp experiment cells --router EP --cells 2 --first 2`` there: the same run, spread over several machines.
+Exit code 0 when every trial was run (whatever its outcome), 1 when some could not be, 2 on bad usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+
+import zenoh
+
+from common.config import zenoh_config
+from services.experiment import protocol, results
+from services.experiment.cells import LocalCell, RemoteCell, Router
+from services.experiment.harness import MAX_ATTEMPTS, Harness, Progress
+from services.experiment.trial import TrialRunner
+
+EXPERIMENTS = tuple(protocol.EXPERIMENTS)
+CELL_PREFIX = "exp"
+
+
+def say(text: str) -> None:
+    print(f"experiment: {text}", file=sys.stderr, flush=True)
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("experiment", help="run an experiment of the chapter (Sec. 3.4) on real cells",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("name", choices=(*EXPERIMENTS, "report", "cells"),
+                   help="the experiment; report: rewrite DIR's report; cells: only run cells on --router")
+    p.add_argument("--trials", type=int, default=protocol.TRIALS_PER_CELL,
+                   help="trials per object and condition (default %(default)s, the chapter's)")
+    p.add_argument("--cells", type=int, default=1, help="cells to fan the trials out over (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="the run's seed: every trial's seeds derive from it")
+    p.add_argument("-o", "--output", type=Path, default=None,
+                   help="results directory (default runs/experiment-NAME-<UTC time>)")
+    p.add_argument("--objects", default="", help=f"comma-separated subset of {','.join(protocol.OBJECTS)}")
+    p.add_argument("--conditions", default="", help="comma-separated subset of the experiment's conditions")
+    p.add_argument("--trial", action="append", default=[], metavar="ID",
+                   help="run only this trial (its id in results.json, e.g. grasp/robust/stapler/03); "
+                        "repeatable")
+    p.add_argument("--router", default="",
+                   help="a Zenoh router whose cells are already up (default: start one and the cells here)")
+    p.add_argument("--cell-names", default="", help="with --router: the cells' ids (default exp0..exp<K-1>)")
+    p.add_argument("--first", type=int, default=0, help="cells: the index of the first cell (exp<first>)")
+    p.add_argument("--max-attempts", type=int, default=MAX_ATTEMPTS,
+                   help="starts of a trial whose cell keeps dying before it is recorded as error")
+    p.set_defaults(func=main)
+
+
+def _split(text: str) -> tuple[str, ...]:
+    return tuple(v.strip() for v in text.split(",") if v.strip())
+
+
+def select_trials(args: argparse.Namespace) -> list[protocol.Trial]:
+    """The trials the flags ask for (ValueError naming a bad flag value)."""
+    if args.trial:
+        out = [protocol.trial_by_id(t, args.seed) for t in args.trial]
+        wrong = [t.id for t in out if t.experiment != args.name]
+        if wrong:
+            raise ValueError(f"--trial {', '.join(wrong)}: not of experiment {args.name}")
+        return out
+    return protocol.trials(args.name, args.trials, args.seed, _split(args.objects) or None,
+                           _split(args.conditions) or None)
+
+
+def command_line(argv: list[str] | None) -> str:
+    return "mp " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.cells < 1 or args.max_attempts < 1:
+        say(f"--cells {args.cells} and --max-attempts {args.max_attempts} must be at least 1")
+        return 2
+    if args.name == "report":
+        if args.output is None:
+            say("report: give the results directory with -o DIR")
+            return 2
+        try:
+            print(results.write_report(args.output))
+        except ValueError as e:
+            say(str(e))
+            return 1
+        return 0
+    if args.name == "cells":
+        return serve_cells(args)
+    try:
+        trials = select_trials(args)
+    except ValueError as e:
+        say(str(e))
+        return 2
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    out = args.output or Path("runs") / f"experiment-{args.name}-{stamp}"
+    (out / "traces").mkdir(parents=True, exist_ok=True)
+    (out / "logs").mkdir(exist_ok=True)
+    n_cells = min(args.cells, len(trials))
+    header = {"experiment": args.name, "command": command_line(getattr(args, "argv", None)),
+              "run_seed": args.seed, "trials_per_cell": args.trials, "planned": len(trials), "cells": n_cells,
+              "host": socket.gethostname(), "started": results.now_iso()}
+    code = run(args, trials, out, n_cells, header)
+    if (out / results.RESULTS_FILE).exists():
+        say(f"report: {results.write_report(out)}")
+    return code
+
+
+def run(args: argparse.Namespace, trials: list[protocol.Trial], out: Path, n_cells: int, header: dict) -> int:
+    router = None if args.router else Router(out / "logs" / "router.log")
+    endpoint = args.router or router.endpoint
+    cells = []
+    try:
+        with zenoh.open(zenoh_config("peer", connect=[endpoint])) as session:
+            if router is not None and not router.wait(session):
+                say(f"the router did not come up (see {out / 'logs' / 'router.log'})")
+                return 1
+            cells = make_cells(args, n_cells, endpoint, out)
+            for c in cells:
+                c.start()
+            t0 = time.monotonic()
+            for c in cells:
+                missing = c.wait_up(session)
+                if missing:
+                    say(f"cell {c.cell}: {', '.join(missing)} not up (see {out / 'logs'})")
+                    return 1
+            say(f"{len(cells)} cell(s) up in {time.monotonic() - t0:.0f} s on {endpoint}; "
+                f"{len(trials)} trials; results in {out}")
+            harness = Harness(trials, cells, lambda c: TrialRunner(session, endpoint, c.cell, out / "traces",
+                                                                    out / "logs"),
+                              session, out, header, args.seed, Progress(len(trials)),
+                              max_attempts=args.max_attempts, say=say)
+            records = harness.run()
+            say(f"{len(records)} trials, {sum(r['success'] for r in records)} stable, "
+                f"{harness.restarts} cell restart(s)")
+            return 1 if any(r["outcome"] == "error" for r in records) else 0
+    except KeyboardInterrupt:
+        say("interrupted: stopping the cells")
+        return 1
+    finally:
+        for c in cells:
+            c.stop()
+        if router is not None:
+            router.stop()
+
+
+def make_cells(args: argparse.Namespace, n: int, endpoint: str, out: Path) -> list:
+    if args.router:
+        default = tuple(f"{CELL_PREFIX}{i}" for i in range(args.first, args.first + n))
+        names = _split(args.cell_names) or default
+        return [RemoteCell(name) for name in names[:n]]
+    return [LocalCell(f"{CELL_PREFIX}{i}", endpoint, out / "logs" / f"cell-{CELL_PREFIX}{i}.log")
+            for i in range(args.first, args.first + n)]
+
+
+def serve_cells(args: argparse.Namespace) -> int:
+    """Run cells on ``--router`` (or a router of our own, printed) until Ctrl-C."""
+    out = args.output or Path("runs") / "experiment-cells"
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    router = None if args.router else Router(out / "logs" / "router.log", listen="tcp/0.0.0.0:7447")
+    endpoint = args.router or router.endpoint
+    cells = [LocalCell(f"{CELL_PREFIX}{i}", endpoint, out / "logs" / f"cell-{CELL_PREFIX}{i}.log")
+             for i in range(args.first, args.first + args.cells)]
+    stop = threading.Event()
+    try:
+        with zenoh.open(zenoh_config("peer", connect=[endpoint])):
+            for c in cells:
+                c.start()
+            say(f"cells {', '.join(c.cell for c in cells)} on {endpoint}; Ctrl-C stops them")
+            while not stop.wait(1.0):
+                for c in cells:
+                    if not c.running():
+                        say(f"cell {c.cell} stopped; starting it again")
+                        c.stop()
+                        c.start()
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        for c in cells:
+            c.stop()
+        if router is not None:
+            router.stop()
+    return 0

@@ -1,0 +1,373 @@
+"""One grasp trial (Sec. 3.4.1) on one cell over the bus, judged from the sim's ground truth.
+
+The harness is one more peer of the cell.  It drives the right executor primitive by primitive (as
+``mp run`` does) and reads what any peer may: results, the arm's states, and -- as the evaluator, never
+passed to a primitive -- the cell's truth stream ``mp/<cell>/truth/state``:
+
+1. a recorder for this trial alone (its MCAP file is the trial's trace), the hand opened, the sim reset
+   to ``grasp_<object>`` with the trial's scenario seed (the arm back at home);
+2. ``approach_vector`` (strategy ``vision``: the head camera, perception's clusters and approach vectors,
+   the trial's seed; ``error`` per the condition);
+3. ``transport`` to the waypoint above the approach (planned), then down onto the approach (on-line);
+   a contact on the way down ends that move early, and the grasp starts where the hand stopped;
+4. the grasp (``grasp`` with the condition's switches, or ``naive_grasp``), the chapter's defaults;
+5. ``transport`` straight up :data:`~services.experiment.protocol.LIFT_M`, then the hand held still
+   :data:`~services.experiment.protocol.HOLD_S` of sim time;
+6. the verdict: stable when the object's origin, in the hand frame, stayed within
+   :data:`~services.experiment.protocol.STABLE_REL_M` of where it was when the lift began, over the lift
+   and the hold (and the hand did rise);
+7. ``release``; the recorder stopped, its file named after the trial.
+
+A cell that dies under a trial (a liveliness token gone, an executor that stops answering) raises
+:class:`CellDied`: the harness restarts the cell and runs the trial again.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from common import codec, keys
+from common.geometry import quat_to_rot
+from common.messages import ArmState, HandCommand, PrimitiveResult, ResetReply, ResetRequest, TruthState
+from common.service import Bus
+from services.executor.cli import run_primitive
+from services.experiment import protocol
+from services.experiment.cells import ROOT, SIDE, AliveWatch, child_env
+
+#: Wall seconds to wait for one primitive's result (lockstep runs at a fraction of real time here).
+PRIMITIVE_WALL_S = 900.0
+#: Sim seconds each primitive may take (its ``timeout_s``).
+APPROACH_VECTOR_S = 60.0
+TRANSPORT_S = 40.0
+GRASP_S = 60.0
+RELEASE_S = 10.0
+#: Starts of the transport to the waypoint over the approach (a planned path may brush the table or the
+#: object, which the planner does not know: measured, 30.8 N on the way to an approach tilted by the error).
+TRANSPORT_ATTEMPTS = 2
+#: The lift's position tolerance, m (transport's default 5 mm would stop it at 9.5 cm).
+LIFT_TOL_M = 0.001
+#: The waypoint over the approach, m above it (``approach_vector``'s ``above_m``): the hand comes down onto
+#: the approach from there, straight, on-line.
+ABOVE_M = 0.10
+#: Wall seconds for a query (reset, ...) and for the recorder to start and stop.
+QUERY_S = 60.0
+RECORDER_UP_S = 60.0
+RECORDER_STOP_S = 30.0
+#: Wall seconds for a fresh state or truth sample.
+STATE_WAIT_S = 120.0
+#: The recorder leaves out the lockstep acks, the device level and the clock: the driver states carry the
+#: same motion at the same rate, at a fraction of the file.
+TRACE_EXCLUDES = ("lockstep/**", "hw/**", "clock")
+#: Arm states kept for the verdict (at 250 Hz: over a minute of sim time).
+STATES_KEPT = 20_000
+
+_NS = 1_000_000_000
+
+
+class CellDied(RuntimeError):
+    """The cell stopped answering or one of its services went away under a trial."""
+
+
+class TrialRecorder:
+    """``python -m services.recorder`` for one trial: ``<traces>/<trial>.mcap``."""
+
+    def __init__(self, session: zenoh.Session, endpoint: str, cell: str, traces: Path, stem: str,
+                 scenario: str, seed: int, log: Path):
+        self.traces, self.stem = traces, stem
+        self.tmp_dir = traces / f".{stem}"
+        self.tmp_dir.mkdir(parents=True, exist_ok=True)
+        self._log = open(log, "ab")  # noqa: SIM115 -- closed in stop()
+        excludes = [f"{keys.cell(cell)}/{e}" for e in TRACE_EXCLUDES]
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "services.recorder", "--output-dir", str(self.tmp_dir), "--scenario",
+             scenario, "--seed", str(seed), "--exclude", *excludes],
+            cwd=ROOT, env=child_env({"MP_CELL": cell, "MP_CONNECT": endpoint}),
+            stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True)
+        deadline = time.monotonic() + RECORDER_UP_S
+        while not _alive(session, cell, "recorder"):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                self.stop()
+                raise CellDied(f"the trial's recorder did not come up (exit {self.proc.returncode})")
+            time.sleep(0.2)
+
+    def stop(self) -> Path | None:
+        """Stop it (SIGINT: the file is finished whole) and move the file to ``<traces>/<stem>.mcap``."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(RECORDER_STOP_S)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._log.close()
+        files = sorted(self.tmp_dir.glob("*.mcap"))
+        out = None
+        if files:
+            out = self.traces / f"{self.stem}.mcap"
+            files[-1].replace(out)
+        for f in self.tmp_dir.iterdir():
+            f.unlink()
+        self.tmp_dir.rmdir()
+        return out
+
+
+def _alive(session: zenoh.Session, cell: str, name: str) -> bool:
+    return any(r.ok is not None for r in session.liveliness().get(keys.alive(cell, name), timeout=1.0))
+
+
+class Observer:
+    """The arm's states and the truth of one cell, as the verdict needs them (stamp-matched)."""
+
+    def __init__(self, session: zenoh.Session, cell: str):
+        self._lock = threading.Lock()
+        self.poses: collections.OrderedDict[int, tuple[float, ...]] = collections.OrderedDict()
+        self.last_state: ArmState | None = None
+        self.truths: list[TruthState] = []
+        bus = Bus(session)
+        self._subs = [bus.subscribe(keys.arm_state(cell, SIDE), ArmState, self._on_state),
+                      bus.subscribe(keys.truth(cell, "state"), TruthState, self._on_truth)]
+
+    def _on_state(self, m: ArmState, _k: str) -> None:
+        with self._lock:
+            self.last_state = m
+            self.poses[m.stamp_ns] = m.ee_pose
+            while len(self.poses) > STATES_KEPT:
+                self.poses.popitem(last=False)
+
+    def _on_truth(self, m: TruthState, _k: str) -> None:
+        with self._lock:
+            self.truths.append(m)
+            if len(self.truths) > 4 * STATES_KEPT:
+                del self.truths[: STATES_KEPT]
+
+    def state(self) -> ArmState | None:
+        with self._lock:
+            return self.last_state
+
+    def wait_state_after(self, stamp_ns: int, abort: threading.Event) -> ArmState:
+        deadline = time.monotonic() + STATE_WAIT_S
+        while True:
+            st = self.state()
+            if st is not None and st.stamp_ns > stamp_ns:
+                return st
+            if abort.is_set() or time.monotonic() > deadline:
+                raise CellDied(f"no arm state after sim time {stamp_ns / _NS:.3f} s")
+            time.sleep(0.02)
+
+    def wait_truth_after(self, stamp_ns: int, abort: threading.Event) -> TruthState:
+        deadline = time.monotonic() + STATE_WAIT_S
+        while True:
+            with self._lock:
+                t = self.truths[-1] if self.truths else None
+            if t is not None and t.stamp_ns > stamp_ns:
+                return t
+            if abort.is_set() or time.monotonic() > deadline:
+                raise CellDied(f"no truth after sim time {stamp_ns / _NS:.3f} s")
+            time.sleep(0.02)
+
+    def pairs(self, t0_ns: int, t1_ns: int, name: str) -> list[tuple[int, np.ndarray, np.ndarray]]:
+        """(stamp, hand pose (7,), object pose (7,)) for every truth sample in [t0, t1] with an arm state of
+        the same stamp."""
+        with self._lock:
+            truths = [t for t in self.truths if t0_ns <= t.stamp_ns <= t1_ns]
+            poses = dict(self.poses)
+        out = []
+        for t in truths:
+            hand = poses.get(t.stamp_ns)
+            obj = object_pose(t, name)
+            if hand is not None and obj is not None:
+                out.append((t.stamp_ns, np.array(hand, dtype=float), obj))
+        return out
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+
+
+def object_pose(truth: TruthState, name: str) -> np.ndarray | None:
+    """(7,) pose of the object ``name`` in ``truth`` (its only object if none has that name)."""
+    objs = [o for o in truth.objects if o.name == name] or list(truth.objects[:1])
+    return np.array(objs[0].pose, dtype=float) if objs else None
+
+
+def in_hand(hand: np.ndarray, obj: np.ndarray) -> np.ndarray:
+    """The object's origin (3,) in the hand frame, m, from the hand's and the object's poses (7,)."""
+    return quat_to_rot(hand[3:]).T @ (obj[:3] - hand[:3])
+
+
+def judge(pairs: list[tuple[int, np.ndarray, np.ndarray]]) -> dict[str, float]:
+    """The verdict's measurements over the lift and hold: ``rel_motion_m`` (the largest distance of the
+    object, in the hand frame, from where it was at the first sample), ``hand_rise_m`` and
+    ``object_rise_m`` (last sample minus first, base z), ``samples``.
+
+    Raises:
+        ValueError: fewer than two samples.
+    """
+    if len(pairs) < 2:
+        raise ValueError(f"{len(pairs)} stamp-matched truth samples over the lift: too few to judge")
+    rel0 = in_hand(pairs[0][1], pairs[0][2])
+    rel = max(float(np.linalg.norm(in_hand(h, o) - rel0)) for _, h, o in pairs)
+    return {"rel_motion_m": rel, "hand_rise_m": float(pairs[-1][1][2] - pairs[0][1][2]),
+            "object_rise_m": float(pairs[-1][2][2] - pairs[0][2][2]), "samples": float(len(pairs))}
+
+
+def verdict(m: dict[str, float]) -> tuple[bool, str]:
+    """(stable, outcome) from :func:`judge`'s measurements."""
+    if m["hand_rise_m"] < protocol.LIFT_MIN_M:
+        return False, "lift_failed"
+    if m["rel_motion_m"] < protocol.STABLE_REL_M:
+        return True, "stable"
+    if m["object_rise_m"] < protocol.STABLE_REL_M:
+        return False, "not_lifted"
+    return False, "moved_in_hand"
+
+
+class TrialRunner:
+    """Runs trials on one cell (one at a time), over an open session."""
+
+    def __init__(self, session: zenoh.Session, endpoint: str, cell: str, traces: Path, logs: Path):
+        self.session, self.endpoint, self.cell, self.traces, self.logs = session, endpoint, cell, traces, logs
+        self.bus = Bus(session)
+        self.observer = Observer(session, cell)
+
+    def close(self) -> None:
+        self.observer.close()
+
+    # -------------------------------------------------------------- steps
+
+    def _run(self, abort: threading.Event, primitive: str, **params) -> PrimitiveResult:
+        try:
+            answer, result = run_primitive(self.session, self.cell, SIDE, primitive, params, PRIMITIVE_WALL_S,
+                                           abort=abort)
+        except (TimeoutError, RuntimeError, codec.CodecError) as e:
+            raise CellDied(f"{primitive}: {e}") from e
+        if not answer.accepted:
+            raise CellDied(f"{primitive}: refused: {answer.reason}")
+        if result is None:
+            raise CellDied(f"{primitive}: no result" + (" (the cell lost a service)" if abort.is_set() else
+                                                        f" within {PRIMITIVE_WALL_S:.0f} s"))
+        return result
+
+    def reset(self, scenario: str, seed: int, abort: threading.Event) -> int:
+        """The hand opened, the sim reset; the reset's sim stamp (ns), once a state and truth followed it."""
+        self.bus.put(keys.hand_cmd(self.cell, SIDE),
+                     HandCommand(stamp_ns=0, tick=0, mode="position", targets=(0.0, 0.0, 0.0),
+                                 source="experiment"))
+        try:
+            reply = self.bus.query(keys.sim_reset(self.cell), ResetRequest(scenario=scenario, seed=seed),
+                                   ResetReply, timeout_s=QUERY_S)
+        except (TimeoutError, RuntimeError, codec.CodecError) as e:
+            raise CellDied(f"reset: {e}") from e
+        if not reply.ok:
+            raise ValueError(f"reset to {scenario} seed {seed}: {reply.error}")
+        self.observer.wait_truth_after(reply.stamp_ns, abort)
+        self.observer.wait_state_after(reply.stamp_ns + 50_000_000, abort)  # the arm has held still a moment
+        return reply.stamp_ns
+
+    def hold(self, seconds: float, abort: threading.Event) -> int:
+        """Wait ``seconds`` of sim time with the arm idle; the stamp (ns) at the end."""
+        start = self.observer.state().stamp_ns
+        return self.observer.wait_state_after(start + round(seconds * _NS), abort).stamp_ns
+
+    # -------------------------------------------------------------- the trial
+
+    def run(self, trial: protocol.Trial) -> dict[str, Any]:
+        """Run ``trial`` once; its result record (see :func:`services.experiment.results.record`).
+
+        Raises:
+            CellDied: the cell died under it (the harness restarts the cell and runs it again).
+        """
+        watch = AliveWatch(self.session, self.cell)
+        t_wall = time.monotonic()
+        recorder = TrialRecorder(self.session, self.endpoint, self.cell, self.traces, trial.file_stem(),
+                                 trial.scenario, trial.scenario_seed, self.logs / f"recorder-{self.cell}.log")
+        trace = None
+        try:
+            steps, metrics, outcome = self._steps(trial, watch.lost)
+        finally:
+            trace = recorder.stop()
+            watch.close()
+        if watch.lost.is_set():
+            raise CellDied(f"service(s) {', '.join(watch.gone)} of cell {self.cell} went away")
+        metrics["wall_s"] = time.monotonic() - t_wall
+        return {"outcome": outcome, "success": outcome == "stable", "metrics": metrics, "steps": steps,
+                "trace": str(trace) if trace else None, "cell": self.cell}
+
+    def _steps(self, trial: protocol.Trial, abort: threading.Event) -> tuple[list, dict, str]:
+        spec = trial.spec
+        steps: list[dict[str, Any]] = []
+        metrics: dict[str, Any] = {}
+
+        def step(name: str, result: PrimitiveResult) -> PrimitiveResult:
+            steps.append({"step": name, "primitive": result.primitive, "event": result.event,
+                          "message": result.message, "sim_s": result.duration_s,
+                          "outputs": json.loads(result.outputs_json or "{}")})
+            return result
+
+        t_reset = self.reset(trial.scenario, trial.scenario_seed, abort)
+        metrics["reset_stamp_ns"] = t_reset
+
+        def finish(outcome: str) -> tuple[list, dict, str]:
+            end = self.observer.state()
+            metrics["sim_s"] = (end.stamp_ns - t_reset) / _NS if end else float("nan")
+            return steps, metrics, outcome
+
+        look = step("look", self._run(abort, "approach_vector", strategy="vision", error=spec.error,
+                                      seed=trial.approach_seed, above_m=ABOVE_M, timeout_s=APPROACH_VECTOR_S))
+        if look.event != "found":
+            return finish("no_approach")
+        out = json.loads(look.outputs_json)
+        approach, above = out["approach"], out["approach_waypoints"][0]
+        metrics["error_m"] = float(np.linalg.norm(out.get("error_m", (0.0, 0.0, 0.0))))
+        metrics["error_deg"] = float(np.degrees(np.linalg.norm(out.get("error_rad", (0.0, 0.0, 0.0)))))
+        metrics["approach_seed_drawn"] = out.get("seed")
+        for _ in range(TRANSPORT_ATTEMPTS):  # a planned path that brushed something: plan again from there
+            to_above = step("to_above", self._run(abort, "transport", target=above, timeout_s=TRANSPORT_S))
+            if to_above.event != "collision":
+                break
+        if to_above.event != "success":
+            self._let_go(abort, steps)
+            return finish("approach_failed")
+        down = step("to_approach", self._run(abort, "transport", target=approach,
+                                             planning_distance_limit_m=2 * ABOVE_M, timeout_s=TRANSPORT_S))
+        if down.event not in ("success", "collision"):
+            self._let_go(abort, steps)
+            return finish("approach_failed")
+        params = {**spec.params_dict(), "timeout_s": GRASP_S}
+        if down.event == "success":  # else the grasp starts where the contact stopped the hand
+            params["approach"] = approach
+        grasp = step("grasp", self._run(abort, spec.primitive, **params))
+        metrics["grasp_event"] = grasp.event
+        corrections = json.loads(grasp.outputs_json or "{}").get("corrections")
+        if corrections:
+            metrics["corrections"] = corrections
+        t0 = self.observer.state().stamp_ns
+        hand = np.array(self.observer.state().ee_pose)
+        hand[2] += protocol.LIFT_M
+        step("lift", self._run(abort, "transport", target=hand.tolist(), planning_distance_limit_m=1.0,
+                               position_tolerance_m=LIFT_TOL_M, timeout_s=TRANSPORT_S))
+        t1 = self.hold(protocol.HOLD_S, abort)
+        try:
+            judged = judge(self.observer.pairs(t0, t1, trial.object))
+        except ValueError as e:
+            raise CellDied(f"verdict: {e}") from e
+        metrics.update(judged)
+        _, outcome = verdict(judged)
+        self._let_go(abort, steps)
+        return finish(outcome)
+
+    def _let_go(self, abort: threading.Event, steps: list) -> None:
+        r = self._run(abort, "release", timeout_s=RELEASE_S)
+        steps.append({"step": "let_go", "primitive": r.primitive, "event": r.event, "message": r.message,
+                      "sim_s": r.duration_s})

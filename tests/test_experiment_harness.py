@@ -1,0 +1,333 @@
+"""The experiment harness without a cell: trial lists, seeds, the verdict, records, the report, restarts.
+
+The run over real services is ``tests/test_experiment_grasp.py`` (slow); here the cell is faked where a
+test is about what the harness does around it (restart accounting), never where it is about a grasp.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from common.geometry import rot_to_quat
+from services.experiment import protocol, results
+from services.experiment.cli import select_trials
+from services.experiment.harness import Harness, Progress, eta_text
+from services.experiment.trial import CellDied, in_hand, judge, verdict
+
+#: A lift of the test's synthetic grasps, m.
+LIFT_M = 0.10
+#: Positions compared after a round trip through frames, m.
+POSE_TOL_M = 1e-9
+
+
+# ------------------------------------------------------------------ trials and seeds
+
+
+def test_the_grasp_experiment_is_the_chapters_400_trials():
+    ts = protocol.trials("grasp")
+    assert len(ts) == 4 * 10 * 10
+    assert len({t.id for t in ts}) == len(ts)
+    by = {(t.condition, t.object) for t in ts}
+    assert len(by) == 40
+    assert {t.condition for t in ts} == {"naive", "robust", "naive+error", "robust+error"}
+    assert {t.object for t in ts} == set(protocol.OBJECTS)
+    assert all(sum(1 for t in ts if (t.condition, t.object) == k) == 10 for k in by)
+    # interleaved: the first 40 cover every condition and object once
+    assert {(t.condition, t.object) for t in ts[:40]} == by
+
+
+def test_the_error_conditions_use_the_chapters_error_and_ablation_isolates_each_correction():
+    grasp = {c.name: c for c in protocol.EXPERIMENTS["grasp"]}
+    assert grasp["naive"].primitive == "naive_grasp" and grasp["naive"].error == "none"
+    assert grasp["robust+error"].primitive == "grasp" and grasp["robust+error"].error == "sec_3_4_1"
+    for c in protocol.CORRECTIONS:
+        only = protocol.condition_of("ablation", f"{c}_only")
+        assert only.error == "sec_3_4_1"
+        assert only.params_dict() == {k: k == c for k in protocol.CORRECTIONS}
+
+
+def test_seeds_are_paired_across_conditions_and_differ_across_trials_objects_and_runs():
+    ts = protocol.trials("grasp", 3, run_seed=7)
+    for obj in protocol.OBJECTS:
+        for k in range(3):
+            same = {(t.scenario_seed, t.approach_seed) for t in ts if t.object == obj and t.index == k}
+            assert len(same) == 1  # naive and robust, with and without error: the same object pose and seed
+    pairs = {(t.object, t.index): t.scenario_seed for t in ts}
+    assert len(set(pairs.values())) == len(pairs)
+    other = protocol.trials("grasp", 3, run_seed=8)
+    assert all(a.scenario_seed != b.scenario_seed for a, b in zip(ts, other, strict=True))
+    again = protocol.trials("grasp", 3, run_seed=7)
+    seeds = [(t.scenario_seed, t.approach_seed) for t in ts]
+    assert [(t.scenario_seed, t.approach_seed) for t in again] == seeds
+    assert all(0 <= t.scenario_seed < 2**31 and 0 <= t.approach_seed < 2**31 for t in ts)
+
+
+def test_a_trial_id_makes_the_same_trial_again_and_bad_ids_are_named():
+    t = protocol.trials("grasp", 5, run_seed=3)[17]
+    assert protocol.trial_by_id(t.id, 3) == t
+    for bad, what in (("grasp/robust/stapler", "expected"), ("nope/robust/stapler/01", "nope"),
+                      ("grasp/sideways/stapler/01", "sideways"), ("grasp/robust/anvil/01", "anvil")):
+        with pytest.raises(ValueError, match=what):
+            protocol.trial_by_id(bad, 0)
+    with pytest.raises(ValueError, match="--trials 0"):
+        protocol.trials("grasp", 0)
+
+
+def test_the_cli_selects_subsets_and_refuses_a_trial_of_another_experiment():
+    class Args:
+        name, trials, seed, objects, conditions, trial = "grasp", 2, 0, "cylinder,stapler", "robust", []
+
+    chosen = select_trials(Args)
+    assert [(t.condition, t.object, t.index) for t in chosen] == [
+        ("robust", "cylinder", 0), ("robust", "stapler", 0), ("robust", "cylinder", 1),
+        ("robust", "stapler", 1)]
+    Args.trial = ["ablation/sliding_only/ball/00"]
+    with pytest.raises(ValueError, match="not of experiment grasp"):
+        select_trials(Args)
+
+
+# ------------------------------------------------------------------ the verdict
+
+
+def _pose(pos, yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])  # pointing down
+    return np.array([*pos, *rot_to_quat(rot)])
+
+
+def _lift(obj_of, n: int = 20, turn: float = 0.0):
+    """(stamp, hand, object) samples of a lift: the hand rises LIFT_M turning ``turn`` rad about z;
+    ``obj_of(hand_pos, k)`` places the object."""
+    out = []
+    for k in range(n):
+        hand_pos = np.array([0.5, 0.1, 1.0 + LIFT_M * k / (n - 1)])
+        hand = _pose(hand_pos, turn * k / (n - 1))
+        out.append((k, hand, obj_of(hand, k)))
+    return out
+
+
+def test_in_hand_undoes_the_hand_pose():
+    hand = _pose([0.4, -0.2, 1.1], 0.7)
+    point = np.array([0.01, 0.02, 0.15])
+    from common.geometry import quat_to_rot
+
+    obj = np.array([*(hand[:3] + quat_to_rot(hand[3:]) @ point), 1.0, 0.0, 0.0, 0.0])
+    assert np.allclose(in_hand(hand, obj), point, atol=POSE_TOL_M)
+
+
+def test_an_object_that_rises_and_turns_with_the_hand_is_stable():
+    from common.geometry import quat_to_rot
+
+    offset = np.array([0.0, 0.0, 0.16])
+    pairs = _lift(lambda h, k: np.array([*(h[:3] + quat_to_rot(h[3:]) @ offset), 1, 0, 0, 0]), turn=0.5)
+    m = judge(pairs)
+    assert m["rel_motion_m"] < 1e-9 and abs(m["hand_rise_m"] - LIFT_M) < 1e-9
+    assert verdict(m) == (True, "stable")
+
+
+def test_slipping_staying_and_a_failed_lift_are_told_apart():
+    slip = judge(_lift(lambda h, k: np.array([*(h[:3] + [0, 0, -0.16 - 0.002 * k]), 1, 0, 0, 0])))
+    assert slip["rel_motion_m"] > protocol.STABLE_REL_M
+    assert verdict(slip) == (False, "moved_in_hand")
+    stayed = judge(_lift(lambda h, k: np.array([0.5, 0.1, 0.78, 1, 0, 0, 0])))
+    assert abs(stayed["object_rise_m"]) < 1e-12
+    assert verdict(stayed) == (False, "not_lifted")
+    still = [(k, _pose([0.5, 0.1, 1.0], 0.0), np.array([0.5, 0.1, 0.84, 1, 0, 0, 0])) for k in range(5)]
+    assert verdict(judge(still)) == (False, "lift_failed")
+    with pytest.raises(ValueError, match="too few"):
+        judge(still[:1])
+
+
+# ------------------------------------------------------------------ records and the report
+
+
+def _result(outcome: str, wall_s: float = 12.0, sim_s: float = 10.0) -> dict:
+    return {"outcome": outcome, "success": outcome == "stable", "metrics": {"wall_s": wall_s, "sim_s": sim_s},
+            "steps": [], "trace": f"traces/{outcome}.mcap", "cell": "exp0"}
+
+
+def _fixture_doc() -> dict:
+    """A grasp run: 2 objects x 4 conditions x 2 trials, with known outcomes."""
+    outcome = {"naive": ["stable", "moved_in_hand"], "robust": ["stable", "stable"],
+               "naive+error": ["not_lifted", "not_lifted"], "robust+error": ["stable", "moved_in_hand"]}
+    recs = [results.record(t, 0, _result(outcome[t.condition][t.index]), 1)
+            for t in protocol.trials("grasp", 2, 0, ("stapler", "weight"))]
+    return {"format": results.FORMAT, "experiment": "grasp", "command": "mp experiment grasp --trials 2",
+            "run_seed": 0, "cells": 1, "planned": len(recs), "restarts": 0, "trials": recs}
+
+
+def table_rows(report: str, section: str) -> dict[str, list[str]]:
+    """The rows of the first table under ``section`` of a markdown report: first cell -> the others."""
+    text = report.split(section, 1)[1].split("\n## ", 1)[0]
+    return {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+            for line in text.splitlines() if line.startswith("| ") and not line.startswith("| condition")
+            and not line.startswith("| object")}
+
+
+def test_a_record_names_the_trial_its_seeds_outcome_metrics_and_trace():
+    t = protocol.make_trial("grasp", "robust+error", "mug", 4, 11)
+    r = results.record(t, 11, _result("stable"), attempts=2)
+    assert (r["id"], r["experiment"], r["condition"], r["object"]) == (t.id, "grasp", "robust+error", "mug")
+    assert (r["seed"], r["approach_seed"], r["run_seed"]) == (t.scenario_seed, t.approach_seed, 11)
+    assert r["success"] is True and r["outcome"] == "stable" and r["metrics"]["wall_s"] == 12.0
+    assert r["trace"] == "traces/stable.mcap" and (r["attempts"], r["restarts"]) == (2, 1)
+    assert (r["primitive"], r["error"]) == ("grasp", "sec_3_4_1")
+
+
+def test_the_report_puts_table_3_3_beside_the_chapters_and_draws_the_plots(tmp_path):
+    doc = _fixture_doc()
+    header = {k: v for k, v in doc.items() if k != "trials"}
+    results.save(tmp_path / results.RESULTS_FILE, header, doc["trials"])
+    report = results.write_report(tmp_path).read_text()
+    rows = table_rows(report, "## Table 3.3")
+    assert rows["robust"] == ["4", "0", "100%", "99", "1", "99%"]
+    assert rows["naive"] == ["2", "2", "50%", "88", "12", "88%"]
+    assert rows["naive+error"] == ["0", "4", "0%", "19", "81", "19%"]
+    assert rows["robust+error"] == ["2", "2", "50%", "59", "41", "59%"]
+    per_object = table_rows(report, "## Fig. 3.16")
+    assert per_object["stapler"] == ["1/2", "2/2", "0/2", "1/2"]  # in the conditions' order
+    assert table_rows(report, "## Outcomes")["naive+error"] == ["0", "0", "4"]  # stable, moved, not lifted
+    assert "mp experiment grasp --trials 2" in report
+    assert "real-time factor 0.83" in report  # 10 s sim over 12 s wall
+    for png in ("fig_3_16a.png", "fig_3_16b.png", "table_3_3.png"):
+        assert (tmp_path / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert f"]({png})" in report
+
+
+def test_a_results_file_missing_a_field_is_named(tmp_path):
+    doc = _fixture_doc()
+    del doc["trials"][3]["trace"]
+    (tmp_path / "results.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="lacks trace"):
+        results.load(tmp_path / "results.json")
+    (tmp_path / "results.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match="not a results file"):
+        results.load(tmp_path / "results.json")
+
+
+# ------------------------------------------------------------------ restarts, with a fake cell
+
+
+class FakeCell:
+    """A cell that comes back at once when restarted (or never, with ``comes_back`` False)."""
+
+    restartable = True
+
+    def __init__(self, name: str, comes_back: bool = True):
+        self.cell, self.comes_back, self.restarted = name, comes_back, 0
+
+    def restart(self, _session) -> list[str]:
+        self.restarted += 1
+        return [] if self.comes_back else ["sim"]
+
+
+class FakeRunner:
+    """Dies under the trials in ``dies`` (trial id -> how many times), else judges every trial stable."""
+
+    def __init__(self, cell: FakeCell, dies: dict[str, int], lock: threading.Lock, ran: list):
+        self.cell, self.dies, self.lock, self.ran = cell, dies, lock, ran
+
+    def run(self, trial: protocol.Trial) -> dict:
+        with self.lock:
+            self.ran.append((self.cell.cell, trial.id))
+            if self.dies.get(trial.id, 0) > 0:
+                self.dies[trial.id] -= 1
+                raise CellDied(f"sim of {self.cell.cell} went away")
+        return {**_result("stable"), "cell": self.cell.cell}
+
+    def close(self) -> None:
+        pass
+
+
+def _harness(tmp_path, trials, cells, dies, max_attempts=3):
+    lock, ran = threading.Lock(), []
+    h = Harness(trials, cells, lambda c: FakeRunner(c, dies, lock, ran), None, tmp_path,
+                {"experiment": "grasp"}, 0, Progress(len(trials), out=io.StringIO(), tty=False),
+                max_attempts=max_attempts, say=lambda _t: None)
+    return h, ran
+
+
+def test_a_trial_whose_cell_dies_is_run_again_after_the_restart_and_counted(tmp_path):
+    ts = protocol.trials("grasp", 1, 0, ("cylinder",))
+    victim = ts[1].id
+    cells = [FakeCell("exp0"), FakeCell("exp1")]
+    h, ran = _harness(tmp_path, ts, cells, {victim: 1})
+    recs = {r["id"]: r for r in h.run()}
+    assert set(recs) == {t.id for t in ts} and all(r["success"] for r in recs.values())
+    assert (recs[victim]["attempts"], recs[victim]["restarts"]) == (2, 1)
+    assert sum(r["restarts"] for r in recs.values()) == 1 == h.restarts == sum(c.restarted for c in cells)
+    assert [cell for cell, tid in ran if tid == victim] == [recs[victim]["cell"]] * 2  # again on its cell
+    saved = results.load(tmp_path / results.RESULTS_FILE)
+    assert saved["restarts"] == 1 and len(saved["trials"]) == len(ts)
+
+
+def test_a_cell_that_keeps_dying_gives_an_error_record(tmp_path):
+    ts = protocol.trials("grasp", 1, 0, ("ball",), ("robust",))
+    h, _ = _harness(tmp_path, ts, [FakeCell("exp0")], {ts[0].id: 5}, max_attempts=3)
+    (rec,) = h.run()
+    assert rec["outcome"] == "error" and not rec["success"] and rec["attempts"] == 3 and h.restarts == 3
+    assert "went away" in rec["message"]
+
+
+class DeadCellRunner(FakeRunner):
+    """exp0 dies under every trial; exp1 waits for exp0 to have taken one before judging its first."""
+
+    tried = threading.Event()
+
+    def run(self, trial: protocol.Trial) -> dict:
+        if self.cell.cell == "exp0":
+            self.tried.set()
+            raise CellDied("exp0: sim went away")
+        assert self.tried.wait(10.0)
+        return {**_result("stable"), "cell": self.cell.cell}
+
+
+def test_a_cell_that_does_not_come_back_hands_its_trial_to_the_others(tmp_path):
+    ts = protocol.trials("grasp", 1, 0, ("ball", "mug"), ("naive",))
+    lost, good = FakeCell("exp0", comes_back=False), FakeCell("exp1")
+    lock, ran = threading.Lock(), []
+    h = Harness(ts, [lost, good], lambda c: DeadCellRunner(c, {}, lock, ran), None, tmp_path, {}, 0,
+                Progress(len(ts), out=io.StringIO(), tty=False), say=lambda _t: None)
+    recs = h.run()
+    assert sorted(r["id"] for r in recs) == sorted(t.id for t in ts)
+    assert all(r["success"] and r["cell"] == "exp1" for r in recs)
+    assert h.lost_cells == ["exp0"] and h.restarts == 1 and lost.restarted == 1 and good.restarted == 0
+
+
+def test_progress_shows_done_successes_and_time_left():
+    out = io.StringIO()
+    p = Progress(4, out=out, tty=False)
+    p.update({"id": "grasp/robust/ball/00", "success": True, "outcome": "stable"})
+    p.update(restarts=1)
+    p.update({"id": "grasp/naive/ball/00", "success": False, "outcome": "not_lifted"})
+    lines = out.getvalue().splitlines()
+    assert lines[0].startswith("trial 1/4 grasp/robust/ball/00: stable; 1 stable so far, 0 restarts")
+    assert lines[1].startswith("trial 2/4 grasp/naive/ball/00: not_lifted; 1 stable so far, 1 restarts")
+    assert lines[1].endswith(" left") and "?" not in lines[1]
+    tty = io.StringIO()
+    bar = Progress(4, out=tty, tty=True, width=8)
+    bar.update({"id": "x", "success": True, "outcome": "stable"})
+    assert "\r\x1b[K[##......] 1/4 trials, 1 stable, 0 restarts" in tty.getvalue()
+    assert eta_text(3725) == "1h02m" and eta_text(65) == "1m05s" and eta_text(math.nan) == "?"
+
+
+class BrokenRunner(FakeRunner):
+    def run(self, trial: protocol.Trial) -> dict:
+        raise ValueError(f"reset to {trial.scenario} failed: no such scenario")
+
+
+def test_a_trial_that_cannot_be_run_is_recorded_as_error_without_a_restart(tmp_path):
+    ts = protocol.trials("grasp", 1, 0, ("tape",), ("robust",))
+    cell = FakeCell("exp0")
+    lock, ran = threading.Lock(), []
+    h = Harness(ts, [cell], lambda c: BrokenRunner(c, {}, lock, ran), None, tmp_path, {}, 0,
+                Progress(1, out=io.StringIO(), tty=False), say=lambda _t: None)
+    (rec,) = h.run()
+    assert rec["outcome"] == "error" and "no such scenario" in rec["message"]
+    assert h.restarts == 0 and cell.restarted == 0 and rec["restarts"] == 0
