@@ -38,30 +38,43 @@ class Attempt:
     removed: bool = False
 
 
-class _SupervisedExecutor:
-    """The runner's executor on the in-process cell's one arm, with the supervisor between nodes."""
+class Supervisor:
+    """The plan's executor, with the supervisor between its nodes: counts the grasp attempts (and whether
+    each took an object out) and preempts the plan once the box is empty.
 
-    def __init__(self, cell: InProcessCell, side: str, embodiment, box, on_node=None):
-        self.cell, self.side, self.emb, self.box = cell, side, embodiment, box
-        self.registry = vocabulary.build(embodiment).registry
+    Args:
+        run_node: runs one primitive node ``(primitive, params, role) -> NodeResult`` (the in-process cell,
+            or the cell's executor over the bus).
+        left: the names of the objects still in the box (from the truth: the supervisor's eyes only).
+        now_s: the sim time, s.
+        on_node: called with (primitive, NodeResult) after every node.
+    """
+
+    def __init__(self, run_node, left, now_s, on_node=None):
+        self.run_node, self.left, self.now_s = run_node, left, now_s
         self.attempts: list[Attempt] = []
         self.on_node = on_node or (lambda name, result: None)
-
-    def left(self) -> list[str]:
-        return objects_in_box(self.box, self.cell.world.truth())
 
     def run(self, primitive: str, params: dict[str, Any], role: str = "main") -> NodeResult:
         left = self.left()
         if not left:
             return NodeResult("preempted", EMPTY)
         if primitive == "grasp":
-            if self.attempts and not self.attempts[-1].removed:
-                self.attempts[-1].removed = len(left) < self.attempts[-1].objects_before
-            self.attempts.append(Attempt(self.cell.world.stamp_ns * 1e-9, len(left)))
-        o = self.cell.run(self.side, self.registry.create(primitive, params, self.emb)).outcome
-        result = NodeResult(o.event, o.message, dict(o.measurements), dict(o.outputs))
+            self._judge_last(left)
+            self.attempts.append(Attempt(self.now_s(), len(left)))
+        result = self.run_node(primitive, params, role)
         self.on_node(primitive, result)
         return result
+
+    def _judge_last(self, left: list[str]) -> None:
+        if self.attempts and not self.attempts[-1].removed:
+            self.attempts[-1].removed = len(left) < self.attempts[-1].objects_before
+
+    def finish(self) -> list[str]:
+        """The objects left at the end (the last attempt judged on them)."""
+        left = self.left()
+        self._judge_last(left)
+        return left
 
 
 def run_empty_box(seed: int, strategy: str = "vision", max_attempts: int | None = None, error: str = "none",
@@ -90,17 +103,19 @@ def run_empty_box(seed: int, strategy: str = "vision", max_attempts: int | None 
     port = LocalPerception(cell.world)
     try:
         emb = dataclasses.replace(cell.embodiment(side), queries=port)
-        ex = _SupervisedExecutor(cell, side, emb, box, on_node)
+        registry = vocabulary.build(emb).registry
+
+        def run_node(primitive: str, params: dict[str, Any], role: str) -> NodeResult:
+            o = cell.run(side, registry.create(primitive, params, emb)).outcome
+            return NodeResult(o.event, o.message, dict(o.measurements), dict(o.outputs))
+
+        ex = Supervisor(run_node, lambda: objects_in_box(box, cell.world.truth()),
+                        lambda: cell.world.stamp_ns * 1e-9, on_node)
         n = len(ex.left())
-        inputs = box_inputs(seed, cell.tick_of(side).arm.ee_pose[3:])
-        inputs.update(strategy=strategy, error=error, floor_z=inputs["box_min"][2] + BELOW_FLOOR_M,
-                      max_attempts=max_attempts or MAX_ATTEMPTS[strategy])
-        lib = tasks.Library()
-        walk = PlanRun(lib.get("empty_box"), lib, inputs)
+        walk = PlanRun(*plan_of(plan_inputs(seed, strategy, cell.tick_of(side).arm.ee_pose[3:], max_attempts,
+                                            error)))
         outcome = walk.run(ex)
-        left = ex.left()
-        if ex.attempts and not ex.attempts[-1].removed:
-            ex.attempts[-1].removed = len(left) < ex.attempts[-1].objects_before
+        left = ex.finish()
     finally:
         port.close()
     return {"strategy": strategy, "seed": seed, "objects": n, "removed": n - len(left), "empty": not left,
@@ -108,3 +123,19 @@ def run_empty_box(seed: int, strategy: str = "vision", max_attempts: int | None 
             "per_attempt": [(a.objects_before, a.removed) for a in ex.attempts],
             "outcome": outcome, "message": walk.message, "sim_s": cell.world.stamp_ns * 1e-9,
             "wall_s": time.monotonic() - t0}
+
+
+def plan_inputs(seed: int, strategy: str, hand_quat, max_attempts: int | None = None, error: str = "none"
+                ) -> dict[str, Any]:
+    """``plans/empty_box.yaml``'s inputs for the box of seed ``seed`` (its known geometry, not the truth) and
+    the strategy; ``hand_quat`` (4,) the hand's orientation at home."""
+    inputs = box_inputs(seed, hand_quat)
+    inputs.update(strategy=strategy, error=error, floor_z=inputs["box_min"][2] + BELOW_FLOOR_M,
+                  max_attempts=max_attempts or MAX_ATTEMPTS[strategy])
+    return inputs
+
+
+def plan_of(inputs: dict[str, Any]) -> tuple:
+    """(task, library, inputs): :class:`PlanRun`'s arguments for the empty_box plan."""
+    lib = tasks.Library()
+    return lib.get("empty_box"), lib, inputs

@@ -33,8 +33,23 @@ CHAPTER_FIG_3_16_NOTES = (
     "Under error conditions the performance of the naive controller drops to 19% while the robust "
     "primitive holds a 59% of robust grasps achieved.",
 )
+#: Tables 3.4 and 3.5 (Sec. 3.4.2), as the chapter prints them: condition -> (success rate, cap unscrewed
+#: rate, time s, twist moves).
+CHAPTER_TABLE_3_4 = {"not_reactive": ("70/80 (87.5%)", "75/80 (93.8%)", 156.47, 8.98),
+                     "reactive": ("71/80 (88.6%)", "78/80 (97.5%)", 172.42, 10.06)}
+CHAPTER_TABLE_3_5 = {"not_reactive+noise": ("9/15 (60.0%)", "10/15 (66.7%)", 57.5, 3.4),
+                     "reactive+noise": ("12/15 (80.0%)", "13/15 (86.7%)", 66.9, 3.77)}
 #: Outcomes that are the trial's verdict (the rest: ``error``, a trial that could not be run).
-VERDICTS = ("stable", "moved_in_hand", "not_lifted", "lift_failed", "approach_failed", "no_approach")
+GRASP_VERDICTS = ("stable", "moved_in_hand", "not_lifted", "lift_failed", "approach_failed", "no_approach")
+UNSCREW_VERDICTS = ("cap_placed", "cap_unscrewed", "cap_on", "no_bottle", "no_cap", "approach_failed")
+BOX_VERDICTS = ("emptied", "not_emptied")
+VERDICTS = tuple(dict.fromkeys(GRASP_VERDICTS + UNSCREW_VERDICTS + BOX_VERDICTS))
+#: Table 3.6 (Sec. 3.4.3), "averaged results after 10 runs of each strategy": strategy -> (attempts, time s,
+#: success rate %).
+CHAPTER_TABLE_3_6 = {"random": (30.5, 284.1, 100.0), "exploration": (32.8, 334.8, 100.0),
+                     "vision": (7.1, 101.4, 100.0)}
+#: The unscrew outcomes in which the cap came off its thread.
+UNSCREWED = ("cap_placed", "cap_unscrewed")
 
 
 def record(trial: protocol.Trial, run_seed: int, result: dict[str, Any], attempts: int) -> dict[str, Any]:
@@ -131,7 +146,8 @@ def _conditions(experiment: str, records: list[dict[str, Any]]) -> list[str]:
 
 def _objects(records: list[dict[str, Any]]) -> list[str]:
     seen = {r["object"] for r in records}
-    return [o for o in protocol.OBJECTS if o in seen] + sorted(seen - set(protocol.OBJECTS))
+    known = list(dict.fromkeys(o for e in protocol.SPECS.values() for o in e.objects))
+    return [o for o in known if o in seen] + sorted(seen - set(known))
 
 
 def timing(records: list[dict[str, Any]]) -> dict[str, float]:
@@ -168,8 +184,12 @@ def render_report(doc: dict[str, Any], plots: list[str] | None = None) -> str:
                      f"(real-time factor {t['rtf']:.2f})")
     if doc.get("wall_s"):
         lines.append(f"- run: {doc['wall_s'] / 60:.1f} min wall")
-    lines += ["", _criterion(), ""]
-    if experiment == "grasp":
+    lines += ["", _criterion(experiment), ""]
+    if experiment == "unscrew":
+        lines += _unscrew_tables(records, conds)
+    elif experiment == "empty_box":
+        lines += _box_tables(records, conds)
+    elif experiment == "grasp":
         lines += _table_3_3(conds, counts)
         lines += _fig_3_16(records, conds)
     else:
@@ -188,7 +208,28 @@ def render_report(doc: dict[str, Any], plots: list[str] | None = None) -> str:
     return "\n".join(lines)
 
 
-def _criterion() -> str:
+def _criterion(experiment: str) -> str:
+    if experiment == "empty_box":
+        return ("Sec. 3.4.3's measures: *attempts*, the grasp attempts of a run; *time*, its sim seconds "
+                "from the reset to the end; *success*, the box empty at the end (the truth: no object's "
+                "origin inside the box).  The plan `plans/empty_box.yaml` runs with each strategy; a "
+                "supervisor (the harness, reading the truth between the plan's nodes, never passing it to"
+                " the plan) ends the run once the box is empty, as the chapter's human supervisor does "
+                "for the random strategy.  Each run's layout is the scenario `empty_box` drawn with the "
+                "trial's seed.")
+    if experiment == "unscrew":
+        return ("Sec. 3.4.2's measures, from the sim's ground truth: *cap unscrewed* when the cap came "
+                "off its thread (the sim's cap mechanism frees it), after the unscrew or at the end; "
+                "*success* when the robot also put it on the table itself: let go within "
+                f"{protocol.CAP_ON_TABLE_TOL_M * 100:.0f} cm of the table top, within "
+                f"{protocol.CAP_PLACE_TOL_M * 100:.0f} cm of where the hand carried it and "
+                f"{protocol.CAP_AWAY_M * 100:.0f} cm at least from the bottle.  *Time*: the unscrew "
+                "primitive's execution (sim s); *moves*: its twists.  The bottle stands on the table's left "
+                "half held by a fixture (the scenario `held_bottle_<k>`, a compliant weld) in place of the "
+                "chapter's left hand; perception finds the bottle (`detect_objects`) and its cap "
+                "(`detect_cap`, the top part of the cluster); the right arm comes over the cap, unscrews it, "
+                "carries it over the table's right half, places and releases it.  The noise condition adds "
+                "`detect_cap`'s `sec_3_4_2` noise to the cap's approach: U(-1.5, 1.5) cm on each axis.")
     return (f"Success (\"stable\", Sec. 3.4.1: the object, when lifted, does not move in the hand) is "
             f"measured from the sim's ground truth: after the grasp the hand rises "
             f"{protocol.LIFT_M * 100:.0f} cm and holds still {protocol.HOLD_S:g} s; the grasp is stable when "
@@ -210,6 +251,126 @@ def _table_3_3(conds: list[str], counts: dict) -> list[str]:
         rate = pct(k["stable"], k["stable"] + k["failures"])
         lines.append(f"| {c} | {k['stable']} | {k['failures']}{err} | {rate} | {theirs} |")
     return [*lines, "", "The chapter's figures are after 100 attempts per condition (10 objects x 10).", ""]
+
+
+def unscrew_summary(records: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """condition -> {n, success, unscrewed, time_s, moves} (means over the judged trials; errors left out)."""
+    out: dict[str, dict[str, float]] = {}
+    by: dict[str, list] = defaultdict(list)
+    for r in records:
+        if r["outcome"] != "error":
+            by[r["condition"]].append(r)
+    for c, rs in by.items():
+        times = [r["metrics"]["time_s"] for r in rs if r["metrics"].get("time_s") is not None]
+        moves = [r["metrics"]["twist_moves"] for r in rs if r["metrics"].get("twist_moves") is not None]
+        out[c] = {"n": len(rs), "success": sum(bool(r["success"]) for r in rs),
+                  "unscrewed": sum(r["outcome"] in UNSCREWED for r in rs),
+                  "time_s": sum(times) / len(times) if times else math.nan,
+                  "moves": sum(moves) / len(moves) if moves else math.nan}
+    return out
+
+
+def _frac(k: float, n: float) -> str:
+    return f"{k:.0f}/{n:.0f} ({100.0 * k / n:.1f}%)" if n else "-"
+
+
+def _unscrew_tables(records: list[dict[str, Any]], conds: list[str]) -> list[str]:
+    summary = unscrew_summary(records)
+    lines: list[str] = []
+    for title, chapter in (("Table 3.4: the eight bottles", CHAPTER_TABLE_3_4),
+                           ("Table 3.5: bottle 2 with the extra noise", CHAPTER_TABLE_3_5)):
+        noisy = chapter is CHAPTER_TABLE_3_5
+        others = [c for c in conds if c not in CHAPTER_TABLE_3_4 and c not in CHAPTER_TABLE_3_5
+                  and c.endswith("+noise") == noisy]
+        rows = [*chapter, *others]
+        if not any(c in summary for c in rows):
+            continue
+        lines += [f"## {title}", "",
+                  "| condition | success | cap unscrewed | time (s) | moves | chapter: success "
+                  "| cap unscrewed | time (s) | moves |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for c in rows:
+            k = summary.get(c)
+            ours = (f"{_frac(k['success'], k['n'])} | {_frac(k['unscrewed'], k['n'])} | {k['time_s']:.1f} | "
+                    f"{k['moves']:.2f}") if k else "- | - | - | -"
+            ch = chapter.get(c)
+            theirs = f"{ch[0]} | {ch[1]} | {ch[2]} | {ch[3]}" if ch else "- | - | - | -"
+            lines.append(f"| {c} | {ours} | {theirs} |")
+        lines.append("")
+    lines += ["## Fig. 3.20 to 3.23: per bottle", "",
+              "success / cap unscrewed / mean time (s) / mean moves, per condition:", "",
+              "| bottle | " + " | ".join(conds) + " |", "|---|" + "---:|" * len(conds)]
+    for o in _objects(records):
+        cells = []
+        for c in conds:
+            rs = [r for r in records if r["object"] == o and r["condition"] == c and r["outcome"] != "error"]
+            k = unscrew_summary(rs).get(c)
+            cells.append(f"{k['success']:.0f}/{k['unscrewed']:.0f}/{k['n']:.0f}, {k['time_s']:.0f} s, "
+                         f"{k['moves']:.1f}" if k else "-")
+        lines.append(f"| {o} | " + " | ".join(cells) + " |")
+    return [*lines, "", "(cells: placed / unscrewed / trials, time, moves)", ""]
+
+
+def box_summary(records: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """strategy -> {n, emptied, attempts, time_s} (means over the judged runs)."""
+    by: dict[str, list] = defaultdict(list)
+    for r in records:
+        if r["outcome"] != "error":
+            by[r["condition"]].append(r)
+    return {c: {"n": len(rs), "emptied": sum(r["outcome"] == "emptied" for r in rs),
+                "attempts": sum(r["metrics"]["attempts"] for r in rs) / len(rs),
+                "time_s": sum(r["metrics"]["time_s"] for r in rs) / len(rs),
+                "removed": sum(r["metrics"]["removed"] for r in rs) / len(rs)} for c, rs in by.items()}
+
+
+def attempts_per_object(records: list[dict[str, Any]]) -> dict[str, dict[int, tuple[float, float, int]]]:
+    """Fig. 3.27: strategy -> objects remaining -> (mean, std, runs) of the attempts made while that many
+    were in the box, over the runs that took one out from there."""
+    out: dict[str, dict[int, list[int]]] = defaultdict(lambda: defaultdict(list))
+    for r in records:
+        if r["outcome"] == "error":
+            continue
+        tries: Counter = Counter()
+        out_from: set[int] = set()
+        for before, removed in r["metrics"].get("per_attempt", []):
+            tries[before] += 1
+            if removed:
+                out_from.add(before)
+        for m in out_from:
+            out[r["condition"]][m].append(tries[m])
+    stats = {}
+    for c, by_m in out.items():
+        stats[c] = {}
+        for m, v in by_m.items():
+            mean = sum(v) / len(v)
+            std = math.sqrt(sum((x - mean) ** 2 for x in v) / len(v))
+            stats[c][m] = (mean, std, len(v))
+    return stats
+
+
+def _box_tables(records: list[dict[str, Any]], conds: list[str]) -> list[str]:
+    summary = box_summary(records)
+    lines = ["## Table 3.6: averaged results", "",
+             "| strategy | runs | attempts | time (s) | success | objects out | chapter: attempts | time (s) "
+             "| success |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for c in [*CHAPTER_TABLE_3_6, *(c for c in conds if c not in CHAPTER_TABLE_3_6)]:
+        k = summary.get(c)
+        ours = (f"{k['n']} | {k['attempts']:.1f} | {k['time_s']:.1f} | {pct(k['emptied'], k['n'])} | "
+                f"{k['removed']:.1f}") if k else "0 | - | - | - | -"
+        ch = CHAPTER_TABLE_3_6.get(c)
+        theirs = f"{ch[0]} | {ch[1]} | {ch[2]:.0f}%" if ch else "- | - | -"
+        lines.append(f"| {c} | {ours} | {theirs} |")
+    stats = attempts_per_object(records)
+    counts = sorted({m for by_m in stats.values() for m in by_m}, reverse=True)
+    lines += ["", "## Fig. 3.27: attempts per object against objects remaining", "",
+              "mean +- std (runs) of the attempts made while that many objects were in the box:", "",
+              "| strategy | " + " | ".join(f"{m} left" for m in counts) + " |",
+              "|---|" + "---:|" * len(counts)]
+    for c in conds:
+        cells = [f"{stats[c][m][0]:.1f} +- {stats[c][m][1]:.1f} ({stats[c][m][2]})" if m in stats.get(c, {})
+                 else "-" for m in counts]
+        lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    return [*lines, "", "The chapter's Fig. 3.27 gives these as bars (its text: the random strategy's "
+            "standard deviation with one object left is 39.32 attempts).", ""]
 
 
 def _overall(conds: list[str], counts: dict, title: str) -> list[str]:
@@ -248,6 +409,8 @@ def _outcomes(records: list[dict[str, Any]], conds: list[str]) -> list[str]:
     for c in conds:
         lines.append(f"| {c} | " + " | ".join(str(by[c][k]) for k in kinds) + " |")
     return [*lines, "",
+            "`cap_placed`: unscrewed and put on the table (success); `cap_unscrewed`: off its thread, not "
+            "put down where carried; `cap_on`: still on; `no_bottle` / `no_cap`: perception found none. "
             "`moved_in_hand`: lifted but moved more than the threshold in the hand (slipped, turned, dropped "
             "during the lift); `not_lifted`: stayed on the table; `lift_failed`: the hand did not rise; "
             "`approach_failed` / `no_approach`: the hand never reached the approach vector / perception "
@@ -272,6 +435,10 @@ def plot(doc: dict[str, Any], out_dir: Path) -> list[str]:
 
     records = doc["trials"]
     experiment = doc.get("experiment") or (records[0]["experiment"] if records else "")
+    if experiment == "unscrew":
+        return _plot_unscrew(records, out_dir, plt)
+    if experiment == "empty_box":
+        return _plot_box(records, out_dir, plt)
     table = per_object(records)
     objects = _objects(records)
     names: list[str] = []
@@ -319,6 +486,83 @@ def plot(doc: dict[str, Any], out_dir: Path) -> list[str]:
     plt.close(fig)
     names.append(name)
     return names
+
+
+#: Fig. 3.20 to 3.23: file, title, the per-bottle value (of :func:`unscrew_summary`) and its axis label.
+UNSCREW_FIGURES = (
+    ("fig_3_20.png", "Fig. 3.20: task success rate per bottle", "success", "success rate (%)"),
+    ("fig_3_21.png", "Fig. 3.21: cap unscrewed rate per bottle", "unscrewed", "cap unscrewed rate (%)"),
+    ("fig_3_22.png", "Fig. 3.22: unscrew time per bottle", "time_s", "time (s, sim)"),
+    ("fig_3_23.png", "Fig. 3.23: twist moves per bottle", "moves", "twist moves"),
+)
+
+
+def _plot_unscrew(records: list[dict[str, Any]], out_dir: Path, plt) -> list[str]:
+    """Fig. 3.20 to 3.23 as the chapter draws them: per bottle, the reactive adaptation enabled (grey) and
+    disabled (green), over the runs without the extra noise."""
+    bottles = _objects([r for r in records if not r["condition"].endswith("+noise")])
+    per = {o: unscrew_summary([r for r in records if r["object"] == o and r["outcome"] != "error"])
+           for o in bottles}
+    names = []
+    for name, title, key, label in UNSCREW_FIGURES:
+        fig, ax = plt.subplots(figsize=(9, 4))
+        for off, cond, colour in ((-0.2, "reactive", "tab:gray"), (0.2, "not_reactive", "tab:green")):
+            values = []
+            for o in bottles:
+                k = per[o].get(cond)
+                v = math.nan if k is None else k[key]
+                values.append(100.0 * v / k["n"] if k and key in ("success", "unscrewed") else v)
+            ax.bar([i + off for i in range(len(bottles))], values, 0.4, color=colour,
+                   label=f"{cond.replace('_', ' ')}")
+        ax.set_xticks(range(len(bottles)), [o.replace("bottle_", "object ") for o in bottles])
+        ax.set_ylabel(label)
+        if key in ("success", "unscrewed"):
+            ax.set_ylim(0, 100)
+        ax.set_title(title)
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(out_dir / name, dpi=100)
+        plt.close(fig)
+        names.append(name)
+    return names
+
+
+def _plot_box(records: list[dict[str, Any]], out_dir: Path, plt) -> list[str]:
+    """Fig. 3.27 (attempts per object against objects remaining, per strategy, with the std) and Table 3.6's
+    attempts and times beside the chapter's."""
+    stats = attempts_per_object(records)
+    conds = _conditions("empty_box", records)
+    counts = sorted({m for by_m in stats.values() for m in by_m}, reverse=True)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    width = 0.8 / max(len(conds), 1)
+    for i, c in enumerate(conds):
+        xs = [j + (i - (len(conds) - 1) / 2) * width for j in range(len(counts))]
+        ax.bar(xs, [stats.get(c, {}).get(m, (math.nan,))[0] for m in counts], width,
+               yerr=[stats.get(c, {}).get(m, (0, 0))[1] for m in counts], capsize=3, label=c)
+    ax.set_xticks(range(len(counts)), [str(m) for m in counts])
+    ax.set_xlabel("objects remaining in the box")
+    ax.set_ylabel("attempts to take one out")
+    ax.set_title("Fig. 3.27: attempts per object")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out_dir / "fig_3_27.png", dpi=100)
+    plt.close(fig)
+    summary = box_summary(records)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4))
+    for ax, key, idx, label in ((axes[0], "attempts", 0, "attempts"), (axes[1], "time_s", 1, "time (s)")):
+        xs = range(len(conds))
+        ax.bar([x - 0.2 for x in xs], [summary.get(c, {}).get(key, math.nan) for c in conds], 0.4,
+               label="this run", color="tab:green")
+        ax.bar([x + 0.2 for x in xs], [CHAPTER_TABLE_3_6.get(c, (math.nan,) * 3)[idx] for c in conds], 0.4,
+               label="chapter (Table 3.6)", color="tab:gray")
+        ax.set_xticks(list(xs), conds)
+        ax.set_ylabel(label)
+        ax.legend()
+    fig.suptitle("Table 3.6: emptying the box, per strategy")
+    fig.tight_layout()
+    fig.savefig(out_dir / "table_3_6.png", dpi=100)
+    plt.close(fig)
+    return ["fig_3_27.png", "table_3_6.png"]
 
 
 def pct_value(pair: tuple[int, int] | None) -> float:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import collections
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -38,12 +39,16 @@ import numpy as np
 import zenoh
 
 from common import codec, keys
-from common.geometry import quat_to_rot
+from common.geometry import down_rotation, quat_to_rot, rot_to_quat, yaw_of
 from common.messages import ArmState, HandCommand, PrimitiveResult, ResetReply, ResetRequest, TruthState
 from common.service import Bus
+from services.broker.bus_executor import BusExecutor
+from services.broker.runner import NodeResult, PlanRun
 from services.executor.cli import run_primitive
-from services.experiment import protocol
-from services.experiment.cells import ROOT, SIDE, AliveWatch, child_env
+from services.experiment import empty_box, protocol
+from services.experiment.box_truth import box_of, objects_in_box
+from services.experiment.cells import EMBODIMENT, ROOT, SIDE, AliveWatch, child_env
+from services.experiment.empty_box import Supervisor
 
 #: Wall seconds to wait for one primitive's result (lockstep runs at a fraction of real time here).
 PRIMITIVE_WALL_S = 900.0
@@ -60,6 +65,23 @@ LIFT_TOL_M = 0.001
 #: The waypoint over the approach, m above it (``approach_vector``'s ``above_m``): the hand comes down onto
 #: the approach from there, straight, on-line.
 ABOVE_M = 0.10
+#: The unscrew trial (Sec. 3.4.2, one arm: the bottle held by its scenario's fixture): the sim seconds
+#: allowed the unscrew (the chapter's 30 deg twists: 17-23 of them measured on bottles 1, 2 and 5) and the
+#: cap's carry, put-down and let-go.
+UNSCREW_S = 240.0
+PLACE_S = 30.0
+#: The turner's grasp yaw at the cap (rad; tests/test_primitive_unscrew.py's GRASP_YAW_RAD for the right
+#: hand: the twists turn it up to 45 deg further, a sweep in which the wrist's links stay clear).
+CAP_YAW_RAD = math.radians(120.0)
+#: detect_cap's search radius around the bottle's top (m): the bottle's neck and cap, not its shoulders.
+CAP_RADIUS_M = 0.05
+#: Where the cap goes (m, base frame): over the table's right half, well away from the held bottle on the
+#: left half; ``place`` comes down from there (plans/unscrew_bottle.yaml's cap_place_approach).
+CAP_PLACE_M = (0.45, -0.20, 0.95)
+#: Wall seconds for one node of the empty_box plan.
+NODE_WALL_S = 900.0
+#: The table's top (m; models/torso.xml's table_top numeric).
+TABLE_TOP_Z_M = 0.75
 #: Wall seconds for a query (reset, ...) and for the recorder to start and stop.
 QUERY_S = 60.0
 RECORDER_UP_S = 60.0
@@ -69,6 +91,8 @@ STATE_WAIT_S = 120.0
 #: The recorder leaves out the lockstep acks, the device level and the clock: the driver states carry the
 #: same motion at the same rate, at a fraction of the file.
 TRACE_EXCLUDES = ("lockstep/**", "hw/**", "clock")
+#: The outcomes that are a success: the grasp's, and the whole unscrew task's.
+SUCCESSES = ("stable", "cap_placed", "emptied")
 #: Arm states kept for the verdict (at 250 Hz: over a minute of sim time).
 STATES_KEPT = 20_000
 
@@ -233,6 +257,53 @@ def verdict(m: dict[str, float]) -> tuple[bool, str]:
     return False, "moved_in_hand"
 
 
+def _stepper(steps: list[dict[str, Any]]):
+    """A function that records a primitive's result as a trial step (in ``steps``) and returns it."""
+    def step(name: str, result: PrimitiveResult) -> PrimitiveResult:
+        steps.append({"step": name, "primitive": result.primitive, "event": result.event,
+                      "message": result.message, "sim_s": result.duration_s,
+                      "outputs": json.loads(result.outputs_json or "{}")})
+        return result
+    return step
+
+
+def cap_state(truth: TruthState) -> dict[str, Any]:
+    """The held bottle's cap in ``truth``: ``free`` (off its thread), ``rise_m`` over its seat, ``away_m``
+    (its body from the bottle's axis, across, m), ``xyz_m`` (its body's position, m), ``turned_rad``.
+
+    Raises:
+        ValueError: no cap, or no bottle, in ``truth``.
+    """
+    if not truth.caps:
+        raise ValueError("the truth has no cap")
+    cap = truth.caps[0]
+    body = next((o for o in truth.objects if o.name == cap.name), None)
+    bottle = next((o for o in truth.objects if o.name != cap.name), None)
+    if body is None or bottle is None:
+        raise ValueError(f"the truth lacks the cap's body {cap.name!r} or the bottle")
+    return {"free": bool(cap.free), "rise_m": float(cap.rise_m),
+            "away_m": math.dist(body.pose[:2], bottle.pose[:2]), "xyz_m": [float(v) for v in body.pose[:3]],
+            "turned_rad": float(cap.angle_rad)}
+
+
+def unscrew_verdict(after_turn: dict[str, Any], at_end: dict[str, Any], place_xy, table_z: float
+                    ) -> tuple[bool, str]:
+    """(cap unscrewed, outcome) from :func:`cap_state` after the unscrew and at the trial's end.
+
+    The chapter's measures (Sec. 3.4.2): "cap unscrewed" when the cap is off the thread (the sim's cap
+    mechanism: free), after the unscrew or at the end; "success" when the robot also put it on the table
+    itself: the cap lies on the table within :data:`~services.experiment.protocol.CAP_PLACE_TOL_M` of where it
+    was carried (a cap that fell on the way is not a success), away from the bottle.  Outcomes: ``cap_placed``
+    (success), ``cap_unscrewed`` (off, not put down there), ``cap_on`` (still on its thread).
+    """
+    if not (after_turn["free"] or at_end["free"]):
+        return False, "cap_on"
+    x, y, z = at_end["xyz_m"]
+    placed = (abs(z - table_z) < protocol.CAP_ON_TABLE_TOL_M and math.dist((x, y), place_xy[:2])
+              < protocol.CAP_PLACE_TOL_M and at_end["away_m"] > protocol.CAP_AWAY_M)
+    return True, "cap_placed" if placed else "cap_unscrewed"
+
+
 class TrialRunner:
     """Runs trials on one cell (one at a time), over an open session."""
 
@@ -293,28 +364,24 @@ class TrialRunner:
         recorder = TrialRecorder(self.session, self.endpoint, self.cell, self.traces, trial.file_stem(),
                                  trial.scenario, trial.scenario_seed, self.logs / f"recorder-{self.cell}.log")
         trace = None
+        run_steps = {"unscrew": self._unscrew_steps, "empty_box": self._empty_box_steps}.get(
+            trial.experiment, self._grasp_steps)
         try:
-            steps, metrics, outcome = self._steps(trial, watch.lost)
+            steps, metrics, outcome = run_steps(trial, watch.lost)
         finally:
             trace = recorder.stop()
             watch.close()
         if watch.lost.is_set():
             raise CellDied(f"service(s) {', '.join(watch.gone)} of cell {self.cell} went away")
         metrics["wall_s"] = time.monotonic() - t_wall
-        return {"outcome": outcome, "success": outcome == "stable", "metrics": metrics, "steps": steps,
+        return {"outcome": outcome, "success": outcome in SUCCESSES, "metrics": metrics, "steps": steps,
                 "trace": str(trace) if trace else None, "cell": self.cell}
 
-    def _steps(self, trial: protocol.Trial, abort: threading.Event) -> tuple[list, dict, str]:
+    def _grasp_steps(self, trial: protocol.Trial, abort: threading.Event) -> tuple[list, dict, str]:
         spec = trial.spec
         steps: list[dict[str, Any]] = []
         metrics: dict[str, Any] = {}
-
-        def step(name: str, result: PrimitiveResult) -> PrimitiveResult:
-            steps.append({"step": name, "primitive": result.primitive, "event": result.event,
-                          "message": result.message, "sim_s": result.duration_s,
-                          "outputs": json.loads(result.outputs_json or "{}")})
-            return result
-
+        step = _stepper(steps)
         t_reset = self.reset(trial.scenario, trial.scenario_seed, abort)
         metrics["reset_stamp_ns"] = t_reset
 
@@ -371,3 +438,103 @@ class TrialRunner:
         r = self._run(abort, "release", timeout_s=RELEASE_S)
         steps.append({"step": "let_go", "primitive": r.primitive, "event": r.event, "message": r.message,
                       "sim_s": r.duration_s})
+
+    # -------------------------------------------------------------- the unscrew trial (Sec. 3.4.2)
+
+    def _unscrew_steps(self, trial: protocol.Trial, abort: threading.Event) -> tuple[list, dict, str]:
+        """Find the bottle and its cap (perception), come over the cap, unscrew it (the condition's
+        ``reactive``, the cap's approach with the condition's noise), carry the cap over the table's right
+        half, put it down, let go; judged on the truth after the unscrew and at the end."""
+        spec = trial.spec
+        steps: list[dict[str, Any]] = []
+        metrics: dict[str, Any] = {}
+        step = _stepper(steps)
+        t_reset = self.reset(trial.scenario, trial.scenario_seed, abort)
+        metrics["reset_stamp_ns"] = t_reset
+
+        def finish(outcome: str) -> tuple[list, dict, str]:
+            end = self.observer.state()
+            metrics["sim_s"] = (end.stamp_ns - t_reset) / _NS if end else float("nan")
+            return steps, metrics, outcome
+
+        look = step("look", self._run(abort, "detect_objects", pick="largest", timeout_s=APPROACH_VECTOR_S,
+                                      query_timeout_s=QUERY_S))
+        if look.event != "found":
+            return finish("no_bottle")
+        seen = json.loads(look.outputs_json)
+        near = [*seen["centroid"][:2], seen["top_z"]]
+        cap = step("find_cap", self._run(abort, "detect_cap", near=near, radius_m=CAP_RADIUS_M,
+                                         yaw_rad=CAP_YAW_RAD, error=spec.error, seed=trial.approach_seed,
+                                         timeout_s=APPROACH_VECTOR_S, query_timeout_s=QUERY_S))
+        if cap.event != "found":
+            return finish("no_cap")
+        found = json.loads(cap.outputs_json)
+        metrics["error_m"] = float(np.linalg.norm(found.get("error_m", (0.0, 0.0, 0.0))))
+        ready = step("ready", self._run(abort, "transport", target=found["approach_waypoints"][0],
+                                        timeout_s=TRANSPORT_S))
+        if ready.event != "success":
+            return finish("approach_failed")
+        turn = step("turn", self._run(abort, "unscrew", approach=found["approach"], timeout_s=UNSCREW_S,
+                                      **spec.params_dict()))
+        out = json.loads(turn.outputs_json or "{}")
+        metrics.update({"unscrew_event": turn.event, "time_s": float(out.get("elapsed_s", turn.duration_s)),
+                        "corrections": int(out.get("corrections", 0)),
+                        "twist_moves": int(out.get("twist_moves", 0)),
+                        "regrasps": int(out.get("regrasps", 0)),
+                        "correction_m": float(out.get("correction_m", 0.0))})
+        after_turn = cap_state(self.observer.wait_truth_after(self.observer.state().stamp_ns, abort))
+        if turn.event == "success":
+            rot = down_rotation(yaw_of(self.observer.state().ee_pose[3:]))  # the cap carried as it is held
+            target = [*CAP_PLACE_M, *rot_to_quat(rot).tolist()]
+            away = step("cap_away", self._run(abort, "transport", target=target, timeout_s=TRANSPORT_S))
+            if away.event == "success":
+                step("put_cap", self._run(abort, "place", timeout_s=PLACE_S))
+        self._let_go(abort, steps)
+        at_end = cap_state(self.observer.wait_truth_after(self.observer.state().stamp_ns, abort))
+        metrics.update({f"cap_{k}_after_turn": v for k, v in after_turn.items()})
+        metrics.update({f"cap_{k}": v for k, v in at_end.items()})
+        unscrewed, outcome = unscrew_verdict(after_turn, at_end, CAP_PLACE_M, TABLE_TOP_Z_M)
+        metrics["cap_unscrewed"] = unscrewed
+        return finish(outcome)
+
+    # -------------------------------------------------------------- the empty_box trial (Sec. 3.4.3)
+
+    def _empty_box_steps(self, trial: protocol.Trial, abort: threading.Event) -> tuple[list, dict, str]:
+        """``plans/empty_box.yaml`` with the condition's strategy, walked here node by node on the cell's
+        executor (as the broker walks it), the supervisor between the nodes: it reads the truth, counts the
+        grasp attempts and ends the plan once the box is empty (the chapter's "human supervisor": the
+        random strategy never ends by itself).  ``emptied`` when the box is empty at the end."""
+        strategy = trial.spec.params_dict()["strategy"]
+        steps: list[dict[str, Any]] = []
+        t_reset = self.reset(trial.scenario, trial.scenario_seed, abort)
+        box = box_of(trial.scenario_seed, trial.scenario)
+        bus = BusExecutor(self.session, self.cell, EMBODIMENT, wall_timeout_s=NODE_WALL_S)
+
+        def run_node(primitive: str, params: dict[str, Any], role: str) -> NodeResult:
+            if abort.is_set():
+                return NodeResult("preempted", "the cell lost a service")
+            r = bus.run(primitive, params, role)
+            steps.append({"step": len(steps), "primitive": primitive, "event": r.event,
+                          "message": r.message[:200]})
+            return r
+
+        def left() -> list[str]:
+            truth = self.observer.wait_truth_after(self.observer.state().stamp_ns - 1, abort)
+            return objects_in_box(box, truth)
+
+        def now_s() -> float:
+            return (self.observer.state().stamp_ns - t_reset) / _NS
+
+        sup = Supervisor(run_node, left, now_s)
+        n = len(left())
+        inputs = empty_box.plan_inputs(trial.scenario_seed, strategy, self.observer.state().ee_pose[3:])
+        inputs["seed"] = trial.approach_seed  # the plan's own draws (the box is the scenario seed's)
+        walk = PlanRun(*empty_box.plan_of(inputs))
+        plan_outcome = walk.run(sup)
+        still = sup.finish()
+        end = self.observer.state()
+        metrics = {"reset_stamp_ns": t_reset, "objects": n, "removed": n - len(still), "left": still,
+                   "attempts": len(sup.attempts), "plan_outcome": plan_outcome, "plan_message": walk.message,
+                   "per_attempt": [(a.objects_before, a.removed) for a in sup.attempts],
+                   "time_s": (end.stamp_ns - t_reset) / _NS, "sim_s": (end.stamp_ns - t_reset) / _NS}
+        return steps, metrics, "emptied" if not still else "not_emptied"

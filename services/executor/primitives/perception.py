@@ -24,6 +24,7 @@ from common import keys
 from common.geometry import down_rotation, quat_to_rot, rot_to_quat
 from common.messages import CapReply, CapRequest, DetectReply, DetectRequest, ObjectCluster
 from services.executor.primitive import STOP, BaseEvent, Commands, Outcome, ParamError, Primitive, Tick, param
+from services.executor.primitives import approach_error
 from services.executor.primitives.basic import BASE_EVENTS
 from services.executor.primitives.unscrew import FINGERS_CENTRE
 from services.executor.queries import NoQueries
@@ -239,7 +240,8 @@ class DetectObjects(_Asking):
                        measurements={"count": float(len(objects)), "n_points": float(chosen.n_points)},
                        outputs={"approach": approach, "approach_waypoints": [above],
                                 "carry_waypoints": [above], "centroid": tuple(chosen.centroid),
-                                "extent": tuple(chosen.extent), "count": len(objects)})
+                                "extent": tuple(chosen.extent), "top_z": float(chosen.top_z),
+                                "count": len(objects)})
 
     def _choose(self, objects: list[ObjectCluster], rng: np.random.Generator) -> ObjectCluster:
         """The object of the ``pick`` strategy (``rng`` draws a random pick)."""
@@ -402,6 +404,10 @@ class DetectCapParams:
                                          doc="hand frame above the cap's centre; None: the hand kind's")
     above_m: float = param(0.06, unit="m", lo=0.0, hi=0.5, doc="the waypoint above the approach")
     query_timeout_s: float = param(10.0, unit="s", lo=0.1, hi=120.0, doc="wall seconds for the answer")
+    error: str = param("none", choices=tuple(approach_error.ERRORS),
+                       doc="the chapter's noise added to the approach (sec_3_4_2: +-1.5 cm on each axis, "
+                           "Table 3.5; see services.executor.primitives.approach_error)")
+    seed: int = param(0, lo=0, hi=2**31 - 1, doc="seed of the error's draw (with the answer's stamp)")
 
 
 class DetectCap(_Asking):
@@ -439,6 +445,12 @@ class DetectCap(_Asking):
         c, yaw = np.array(answer.centre), self.params.yaw_rad
         rot = down_rotation(yaw)
         hand = c + [0.0, 0.0, self.height] - rot @ self.centre_hand
+        # the error draws from (seed, the snapshot's stamp), as approach_vector's: a lockstep run repeats
+        rng = np.random.default_rng([self.params.seed, max(int(answer.stamp_ns), 0)])
+        dp, dr = approach_error.draw(rng, self.params.error)
+        hand, rot = approach_error.apply(hand, rot, dp, dr)
         return Outcome("found", f"cap at {np.round(c, 3).tolist()}",
+                       measurements={"error_m": float(np.linalg.norm(dp))},
                        outputs={"cap_centre": tuple(float(v) for v in c), "approach": _pose(hand, rot),
-                                "approach_waypoints": [_pose(hand + [0.0, 0.0, self.params.above_m], rot)]})
+                                "approach_waypoints": [_pose(hand + [0.0, 0.0, self.params.above_m], rot)],
+                                "error_m": tuple(dp.tolist()), "error_rad": tuple(dr.tolist())})

@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from common.geometry import axis_angle, down_rotation, quat_to_rot, yaw_of
+from common.geometry import down_rotation, quat_to_rot, yaw_of
 from services.executor.primitive import (
     STOP,
     BaseEvent,
@@ -45,6 +45,7 @@ from services.executor.primitive import (
     make_params,
     param,
 )
+from services.executor.primitives import approach_error
 from services.executor.primitives.basic import BASE_EVENTS, Explore, ExploreParams
 from services.executor.primitives.perception import (
     FINGERTIP_M,
@@ -60,8 +61,7 @@ from services.executor.primitives.perception import (
 )
 
 STRATEGIES = ("random", "vision", "exploration")
-#: name -> (position error range per axis m, rotation error range per axis rad)
-ERRORS = {"none": (0.0, 0.0), "sec_3_4_1": (0.05, math.radians(15.0)), "sec_3_4_2": (0.015, 0.0)}
+ERRORS = approach_error.ERRORS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -223,7 +223,8 @@ class ApproachVector(Primitive):
                            measurements=dict(result.measurements), outputs=dict(result.outputs))
         self.measurements.update(result.measurements)
         approach = result.outputs["approach"]
-        extra = {k: result.outputs[k] for k in ("centroid", "extent", "count") if k in result.outputs}
+        seen = ("centroid", "extent", "top_z", "count")
+        extra = {k: result.outputs[k] for k in seen if k in result.outputs}
         return self._found(np.array(approach[:3]), quat_to_rot(approach[3:]), result.message, **extra)
 
     def _hand_over(self, point: np.ndarray, rot: np.ndarray) -> np.ndarray:
@@ -232,13 +233,8 @@ class ApproachVector(Primitive):
 
     def _found(self, hand: np.ndarray, rot: np.ndarray, what: str, **extra) -> Outcome:
         """``found`` with the hand pose (``hand`` (3,) m, ``rot`` (3, 3)), the chapter's error added."""
-        dp_max, dr_max = ERRORS[self.params.error]
-        signs = lambda: self.rng.choice([-1.0, 1.0], size=3)  # noqa: E731 -- two draws alike
-        dp = signs() * self.rng.uniform(0.0, dp_max, 3) if dp_max > 0 else np.zeros(3)
-        dr = signs() * self.rng.uniform(0.0, dr_max, 3) if dr_max > 0 else np.zeros(3)
-        if np.linalg.norm(dr) > 0:
-            rot = rot @ axis_angle(dr / np.linalg.norm(dr), float(np.linalg.norm(dr)))
-        hand = hand + dp
+        dp, dr = approach_error.draw(self.rng, self.params.error)
+        hand, rot = approach_error.apply(hand, rot, dp, dr)
         approach = _pose(hand, rot)
         above = _pose(hand + [0.0, 0.0, self.params.above_m], rot)
         centre = (np.array(self.params.bounds_min[:2]) + np.array(self.params.bounds_max[:2])) / 2
