@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import signal
 import socket
 import sys
 import threading
@@ -86,7 +87,15 @@ def command_line(argv: list[str] | None) -> str:
     return "mp " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
 
 
+def _interrupt(signum, frame):  # noqa: ARG001
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
 def main(args: argparse.Namespace) -> int:
+    # SIGINT and SIGTERM both stop the run cleanly (cells stopped, results saved), also when it was started
+    # in the background, where the shell leaves SIGINT ignored (a `nohup ... &` run kept going, Dec. 2026)
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
     if args.cells < 1 or args.max_attempts < 1:
         say(f"--cells {args.cells} and --max-attempts {args.max_attempts} must be at least 1")
         return 2

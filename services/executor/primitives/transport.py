@@ -68,8 +68,11 @@ OBJECT_LOST = "object_lost"
 ROTATION_WEIGHT_M = 0.1
 #: Jerk limit of the Ruckig filter = this x the acceleration limit (1/s).
 JERK_PER_ACCEL = 10.0
-#: Ticks the driver may take to show it took the trajectory before the primitive calls it refused.
-TRAJECTORY_START_TICKS = 25
+#: Sim seconds the driver may take to show it took the trajectory before the primitive calls it refused
+#: (its state in mode ``trajectory``).  The command reaches the driver over the bus while the lockstep
+#: clock runs on: 25 ticks (0.1 s) were too few on a loaded machine (an `mp experiment` trial's transport
+#: failed so, with no refusal from the driver, Dec. 2026).
+TRAJECTORY_START_S = 1.0
 #: Least distance (m) used in the repulsion, so that it stays finite inside an obstacle's clearance.
 MIN_REPULSION_DISTANCE_M = 0.005
 #: The twist aims at this share of a VELOCITY_LIMIT: the arm servo tracks a speed step with a few per
@@ -239,7 +242,7 @@ class Transport(Primitive):
         self._thread: threading.Thread | None = None
         self._plan_result: Plan | PlanningError | None = None
         self._cancel = threading.Event()
-        self._traj_sent_tick = 0
+        self._traj_sent_ns = 0
         self._traj_seen = False
         self.measurements = {"plans": 0.0}
         self._held_ns = tick.stamp_ns  # last tick the hand held the object (HOLDING)
@@ -501,7 +504,7 @@ class Transport(Primitive):
         self.measurements["plan_waypoints"] = float(len(result.waypoints))
         self.planner_backend = result.backend
         self.phase = "executing"
-        self._traj_sent_tick, self._traj_seen = tick.tick, False
+        self._traj_sent_ns, self._traj_seen = tick.stamp_ns, False
         return Commands(trajectory=result.waypoints, **self._trajectory_bounds(tick, result.waypoints))
 
     def _trajectory_bounds(self, tick: Tick, waypoints) -> dict[str, tuple[float, ...]]:
@@ -525,7 +528,7 @@ class Transport(Primitive):
             self._traj_seen = True
             return Commands()  # the driver runs it; the force is watched in update()
         if not self._traj_seen:
-            if tick.tick - self._traj_sent_tick > TRAJECTORY_START_TICKS:
+            if (tick.stamp_ns - self._traj_sent_ns) * 1e-9 > TRAJECTORY_START_S:
                 return Outcome(BaseEvent.FAILURE.value, "transport: the arm driver did not take the planned "
                                                         "trajectory (refused?)")
             return Commands()
