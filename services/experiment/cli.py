@@ -162,10 +162,15 @@ def run(args: argparse.Namespace, trials: list[protocol.Trial], out: Path, n_cel
         say("interrupted: stopping the cells")
         return 1
     finally:
-        for c in cells:
-            c.stop()
-        if router is not None:
-            router.stop()
+        _stop_all(cells, router)
+
+
+def _stop_all(cells: list, router: Router | None) -> None:
+    """Stop the cells, then the router (the cells' services leave it their liveliness tokens first)."""
+    for c in cells:
+        c.stop()
+    if router is not None:
+        router.stop()
 
 
 def make_cells(args: argparse.Namespace, n: int, endpoint: str, out: Path) -> list:
@@ -200,8 +205,5 @@ def serve_cells(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         return 0
     finally:
-        for c in cells:
-            c.stop()
-        if router is not None:
-            router.stop()
+        _stop_all(cells, router)
     return 0

@@ -377,18 +377,23 @@ class TrialRunner:
         return {"outcome": outcome, "success": outcome in SUCCESSES, "metrics": metrics, "steps": steps,
                 "trace": str(trace) if trace else None, "cell": self.cell}
 
-    def _grasp_steps(self, trial: protocol.Trial, abort: threading.Event) -> tuple[list, dict, str]:
-        spec = trial.spec
+    def _begin(self, trial: protocol.Trial, abort: threading.Event):
+        """Reset the sim for ``trial``; (its steps, its metrics, a function recording a step, a function
+        ending the trial with an outcome: (steps, metrics, outcome), the sim time since the reset in)."""
         steps: list[dict[str, Any]] = []
-        metrics: dict[str, Any] = {}
-        step = _stepper(steps)
         t_reset = self.reset(trial.scenario, trial.scenario_seed, abort)
-        metrics["reset_stamp_ns"] = t_reset
+        metrics: dict[str, Any] = {"reset_stamp_ns": t_reset}
 
         def finish(outcome: str) -> tuple[list, dict, str]:
             end = self.observer.state()
             metrics["sim_s"] = (end.stamp_ns - t_reset) / _NS if end else float("nan")
             return steps, metrics, outcome
+
+        return steps, metrics, _stepper(steps), finish
+
+    def _grasp_steps(self, trial: protocol.Trial, abort: threading.Event) -> tuple[list, dict, str]:
+        spec = trial.spec
+        steps, metrics, step, finish = self._begin(trial, abort)
 
         look = step("look", self._run(abort, "approach_vector", strategy="vision", error=spec.error,
                                       seed=trial.approach_seed, above_m=ABOVE_M, timeout_s=APPROACH_VECTOR_S))
@@ -446,16 +451,7 @@ class TrialRunner:
         ``reactive``, the cap's approach with the condition's noise), carry the cap over the table's right
         half, put it down, let go; judged on the truth after the unscrew and at the end."""
         spec = trial.spec
-        steps: list[dict[str, Any]] = []
-        metrics: dict[str, Any] = {}
-        step = _stepper(steps)
-        t_reset = self.reset(trial.scenario, trial.scenario_seed, abort)
-        metrics["reset_stamp_ns"] = t_reset
-
-        def finish(outcome: str) -> tuple[list, dict, str]:
-            end = self.observer.state()
-            metrics["sim_s"] = (end.stamp_ns - t_reset) / _NS if end else float("nan")
-            return steps, metrics, outcome
+        steps, metrics, step, finish = self._begin(trial, abort)
 
         look = step("look", self._run(abort, "detect_objects", pick="largest", timeout_s=APPROACH_VECTOR_S,
                                       query_timeout_s=QUERY_S))
