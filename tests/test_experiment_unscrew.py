@@ -75,8 +75,10 @@ def test_the_report_puts_tables_3_4_and_3_5_beside_the_chapters_and_draws_fig_3_
             _record("not_reactive", "bottle_1", 0, "cap_on", 60.0, 20),
             _record("not_reactive", "bottle_1", 1, "cap_placed", 30.0, 10),
             _record("reactive+noise", "bottle_2", 0, "cap_placed", 20.0, 8)]
-    results.save(tmp_path / results.RESULTS_FILE, {"experiment": "unscrew", "cells": 1}, recs)
+    header = {"experiment": "unscrew", "cells": 1, "command": "mp experiment unscrew", "commit": "abc123"}
+    results.save(tmp_path / results.RESULTS_FILE, header, recs)
     report = results.write_report(tmp_path).read_text()
+    assert "mp experiment unscrew\n\nat commit `abc123`." in report
     table_3_4 = report.split("## Table 3.4", 1)[1].split("\n## ", 1)[0]
     rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
             for line in table_3_4.splitlines() if line.startswith("| ") and "condition" not in line}

@@ -21,6 +21,7 @@ import argparse
 import shlex
 import signal
 import socket
+import subprocess
 import sys
 import threading
 import time
@@ -83,6 +84,21 @@ def select_trials(args: argparse.Namespace) -> list[protocol.Trial]:
                            _split(args.conditions) or None)
 
 
+def source_commit() -> str:
+    """The git commit of the code that runs (``+dirty``: with uncommitted changes); "" outside a checkout."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
+                              timeout=10)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return ""
+    if head.returncode != 0:
+        return ""
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
 def command_line(argv: list[str] | None) -> str:
     return "mp " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
 
@@ -123,7 +139,7 @@ def main(args: argparse.Namespace) -> int:
     n_cells = min(args.cells, len(trials))
     header = {"experiment": args.name, "command": command_line(getattr(args, "argv", None)),
               "run_seed": args.seed, "trials_per_cell": args.trials, "planned": len(trials), "cells": n_cells,
-              "host": socket.gethostname(), "started": results.now_iso()}
+              "host": socket.gethostname(), "started": results.now_iso(), "commit": source_commit()}
     code = run(args, trials, out, n_cells, header)
     if (out / results.RESULTS_FILE).exists():
         say(f"report: {results.write_report(out)}")

@@ -172,6 +172,8 @@ def render_report(doc: dict[str, Any], plots: list[str] | None = None) -> str:
     lines = [f"# Experiment `{experiment}`", ""]
     if doc.get("command"):
         lines += ["Made by:", "", f"    {doc['command']}", ""]
+        if doc.get("commit"):
+            lines += [f"at commit `{doc['commit']}`.", ""]
     t = timing(records)
     restarts = doc.get("restarts", sum(r.get("restarts", 0) for r in records))
     lines += [f"- trials: {len(records)}"
