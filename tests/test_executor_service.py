@@ -267,6 +267,24 @@ def test_bad_requests_are_refused_with_reasons(cell):
         follow.close()
 
 
+def test_the_arm_is_free_for_the_next_primitive_as_soon_as_a_result_is_heard(cell):
+    """A client that sends the next primitive the moment it hears a result is never refused as busy: the
+    executor frees the arm before it publishes the result (a run of the experiment harness was refused so)."""
+    _, session, _ = cell
+    bus = Bus(session)
+    follow = Follow(session)
+    try:
+        for _ in range(5):
+            r = run_request(bus, "release", timeout_s=5.0)
+            assert r.accepted, r.reason
+            done = follow.results.get(timeout=60)
+            nxt = run_request(bus, "release", timeout_s=5.0)  # at once, on hearing the result
+            assert done.execution_id == r.execution_id and nxt.accepted, nxt.reason
+            assert follow.results.get(timeout=60).execution_id == nxt.execution_id
+    finally:
+        follow.close()
+
+
 def test_a_perceptual_primitive_asks_perception_over_the_bus_and_fails_named_without_it(cell):
     """A scripted perception neighbour (in this test process) answers the real executor's detect_objects."""
     _, session, _ = cell

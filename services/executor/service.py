@@ -357,9 +357,6 @@ class ExecutorService:
         if tick is not None:
             self._send(tick, cmd, ack=ack)
         self._result(ex, tick, outcome)
-        with self._lock:
-            self._current = None
-            self._leave()
 
     # ------------------------------------------------------------ output
 
@@ -415,6 +412,11 @@ class ExecutorService:
             self._finished[ex.id] = msg
             while len(self._finished) > KEPT_RESULTS:
                 self._finished.popitem(last=False)
+            # and the arm free before it is published: whoever hears of it may send the next primitive at
+            # once (a grasp sent on a transport's result was refused as busy on a loaded machine, Dec. 2026)
+            if self._current is ex:
+                self._current = None
+                self._leave()
         self.bus.put(keys.executor_result(self.cell, self.side), msg)
         self.log.info("%s %s ended: %s (%s) after %.3f s", ex.primitive.name, ex.id, outcome.event,
                       outcome.message, duration)
