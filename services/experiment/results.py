@@ -410,13 +410,28 @@ def _outcomes(records: list[dict[str, Any]], conds: list[str]) -> list[str]:
     lines = ["## Outcomes", "", "| condition | " + " | ".join(kinds) + " |", "|---|" + "---:|" * len(kinds)]
     for c in conds:
         lines.append(f"| {c} | " + " | ".join(str(by[c][k]) for k in kinds) + " |")
-    return [*lines, "",
-            "`cap_placed`: unscrewed and put on the table (success); `cap_unscrewed`: off its thread, not "
-            "put down where carried; `cap_on`: still on; `no_bottle` / `no_cap`: perception found none. "
-            "`moved_in_hand`: lifted but moved more than the threshold in the hand (slipped, turned, dropped "
-            "during the lift); `not_lifted`: stayed on the table; `lift_failed`: the hand did not rise; "
-            "`approach_failed` / `no_approach`: the hand never reached the approach vector / perception "
-            "gave none; `error`: the trial could not be run.", ""]
+    return [*lines, "", " ".join(OUTCOME_MEANINGS[k] for k in kinds if k in OUTCOME_MEANINGS), ""]
+
+
+#: What each outcome means, for the report's legend.
+OUTCOME_MEANINGS = {
+    "stable": "`stable`: lifted and held still in the hand (success);",
+    "moved_in_hand": "`moved_in_hand`: lifted but moved more than the threshold in the hand (slipped, "
+                     "turned, dropped during the lift);",
+    "not_lifted": "`not_lifted`: stayed on the table;",
+    "lift_failed": "`lift_failed`: the hand did not rise (no lift to judge);",
+    "approach_failed": "`approach_failed`: the hand never reached the approach (a collision or a planning "
+                       "failure on the way);",
+    "no_approach": "`no_approach`: perception gave none;",
+    "cap_placed": "`cap_placed`: unscrewed and put on the table (success);",
+    "cap_unscrewed": "`cap_unscrewed`: off its thread, not put down where carried;",
+    "cap_on": "`cap_on`: still on its thread;",
+    "no_bottle": "`no_bottle`: perception found no object;",
+    "no_cap": "`no_cap`: perception found no cap;",
+    "emptied": "`emptied`: no object left in the box (success);",
+    "not_emptied": "`not_emptied`: objects left when the plan ended;",
+    "error": "`error`: the trial could not be run.",
+}
 
 
 # ------------------------------------------------------------------ plots
