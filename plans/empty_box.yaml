@@ -18,9 +18,11 @@ inputs:
                  the blind strategies start their approaches there"}
   floor_z: {type: any, default: null, doc: "the box floor's height (base z, m); exploration needs it"}
   error: {type: string, default: none, doc: "the chapter's approach error added: none | sec_3_4_1 | sec_3_4_2"}
-  max_attempts: {type: integer, default: 16,
+  max_attempts: {type: integer, default: 24,
                  doc: "approach vectors before the plan fails (vision: five objects and room for failed
-                       attempts; the chapter's blind strategies averaged 30 attempts for five objects)"}
+                       attempts: with 16, seed 0 had 4 out by the 9th and spent the last 7 on the toy
+                       hammer, Dec. 2026; the chapter's blind strategies averaged 30 attempts for five
+                       objects)"}
 outcomes: [success, failure]
 start: look
 nodes:

@@ -33,10 +33,10 @@ from services.executor.primitives.perception import (
 )
 from services.experiment.box_truth import box_of, objects_in_box
 from services.perception.local import LocalPerception
-from services.tools.box_inputs import box_inputs
+from services.tools.box_inputs import BOX_INSET_M, box_inputs
 
 SIDE = "right"
-#: Seeds walked by the slow test: one walk of the 16 looks the plan allows takes 3 to 8 minutes of wall time
+#: Seeds walked by the slow test: one walk of the 24 looks the plan allows takes 3 to 12 minutes of wall time
 #: on two shared cores.  Seed 1 came nearest (4 of 5 out in 16 attempts, Dec. 2026).
 SLOW_SEEDS = (1,)
 #: Objects of the 5 the plan takes out on the seeds of SLOW_SEEDS today (measured 2026-12-13: 4 on seed 1;
@@ -227,6 +227,116 @@ def test_the_fingers_off_the_hand_x_are_kept_off_the_walls(cell):
         assert out[:2] == pytest.approx([0.5, 0.0], abs=POSE_TOL_M)
 
 
+#: The open fingers' least gap to a wall's inner face an approach in a corner keeps, m (the region stands
+#: BOX_INSET_M inside the walls; FOOTPRINT_SLACK_M of it may go where nothing has the room).
+WALL_GAP_M = 0.005
+#: The fingers' links read from the model differ from the model file's numbers by this much, m.
+GEOM_TOL_M = 1e-6
+
+
+def _finger_rects(cell: InProcessCell) -> list[tuple[float, float, float, float]]:
+    """The open right hand's fingers seen from above, from the model: (x_min, x_max, y_min, y_max) of each
+    finger's links in the hand frame, m (the hand at its open start pose)."""
+    m, d = cell.world.model, cell.world.data
+    frame = m.site("right_hand_frame").id
+    rot, origin = d.site_xmat[frame].reshape(3, 3), d.site_xpos[frame]
+    rects = []
+    for f in ("f1", "f2", "f3"):
+        xs, ys = [], []
+        for link in ("prox", "dist"):
+            g = m.geom(f"right_{f}_{link}_geom").id
+            centre = (d.geom_xpos[g] - origin) @ rot
+            half = np.abs(rot.T @ d.geom_xmat[g].reshape(3, 3)) @ m.geom_size[g]  # box half sizes, hand frame
+            xs += [centre[0] - half[0], centre[0] + half[0]]
+            ys += [centre[1] - half[1], centre[1] + half[1]]
+        rects.append((min(xs), max(xs), min(ys), max(ys)))
+    return rects
+
+
+def _wall_gap(rects, approach) -> float:
+    """The least gap (m) from the open fingers at ``approach`` to the inner faces of BOX's walls (BOX_INSET_M
+    outside its region); negative: a finger over a wall."""
+    xy = _finger_corners(rects, approach)
+    lo = np.array(BOX["bounds_min"][:2]) - BOX_INSET_M
+    hi = np.array(BOX["bounds_max"][:2]) + BOX_INSET_M
+    return float(min((xy - lo).min(), (hi - xy).min()))
+
+
+def test_in_a_corner_no_finger_is_put_over_a_wall(cell):
+    """A tennis ball 1.7 cm from the +y wall and 3 cm from the -x wall (seed 5): no approach has the fingers'
+    room; the turn with the most room along the hand x alone (30 deg) put F2, 2.5 cm off that axis, onto the
+    wall's top, and every retry took it (7 grasps met nothing in a run, Dec. 2026).  Whether alone or the
+    top of merged objects, each approach keeps every open finger WALL_GAP_M off the walls, and a random
+    pick's retries do not all take the same."""
+    rects = _finger_rects(cell)
+    ball = dataclasses.replace(_cluster(0.414, 0.06, 0.842, yaw=math.radians(30)),
+                               extent=(0.065, 0.065, 0.031))
+    merged = dataclasses.replace(ball, centroid=(0.466, 0.047, 0.797), extent=(0.188, 0.085, 0.044))
+    for c in (ball, merged):
+        reply = DetectReply(stamp_ns=1, clusters=(c,))
+        outs = [_detect(cell, _Port(reply, [k]), pick="random", **BOX).outputs["approach"]
+                for k in range(1, 13)]
+        outs.append(_detect(cell, _Port(reply), pick="nearest", **BOX).outputs["approach"])
+        for out in outs:
+            assert _wall_gap(rects, out) >= WALL_GAP_M - GEOM_TOL_M, (c.centroid, out)
+            assert math.dist(out[:2], (0.414, 0.06)) <= MAX_SIDE_SHIFT_M + POSE_TOL_M  # still over the ball
+        assert len({tuple(np.round(o, 9)) for o in outs[:-1]}) >= 2
+
+
+def test_retries_over_a_flat_object_by_a_wall_slide_along_it(cell):
+    """A toy hammer lying with its head 1 cm from the -x wall, its length along x, seen as the top of merged
+    objects (perception's approach 1.3 cm off its footprint centre): no approach has the fingers' room, and
+    the clearest turn alone was taken 6 times running, a fingertip landing on the head each time (seed 0,
+    Dec. 2026).  A random pick's retries also slide ACROSS_SLIDE_M along it (toward the handle, off the
+    wall), every one still keeping the fingers off the walls."""
+    rects = _finger_rects(cell)
+    centre = np.array([0.391, 0.047])
+    hammer = dataclasses.replace(_cluster(centre[0] + 0.013, centre[1], 0.785, yaw=math.pi / 2),
+                                 centroid=(*centre, 0.776), extent=(0.107, 0.071, 0.02))
+    reply = DetectReply(stamp_ns=1, clusters=(hammer,))
+    outs = [_detect(cell, _Port(reply, [k]), pick="random", **BOX).outputs["approach"] for k in range(1, 17)]
+    for out in outs:
+        assert _wall_gap(rects, out) >= WALL_GAP_M - GEOM_TOL_M, out
+        assert abs(out[1] - centre[1]) <= MAX_SIDE_SHIFT_M + POSE_TOL_M  # still over the hammer
+    slid = [o for o in outs if o[0] - (centre[0] + 0.013) >= ACROSS_SLIDE_M - 0.01]
+    assert slid and len(slid) < len(outs), [np.round(o[:2], 3) for o in outs]
+    # the other picks take the clearest turn, not slid
+    nearest = _detect(cell, _Port(reply), pick="nearest", **BOX).outputs["approach"]
+    assert nearest[0] - (centre[0] + 0.013) < ACROSS_SLIDE_M - 0.01
+
+
+def _finger_corners(rects, approach) -> np.ndarray:
+    """(12, 2) m: the corners of the open fingers (``rects``, hand frame) at ``approach``, base xy."""
+    rot = quat_to_rot(approach[3:])[:2, :2]
+    corners = np.array([(x, y) for x0, x1, y0, y1 in rects for x in (x0, x1) for y in (y0, y1)])
+    return np.asarray(approach[:2]) + corners @ rot.T
+
+
+def test_the_fingers_come_down_beside_the_other_objects_not_on_them(cell):
+    """A sponge (9.4 x 6.4 cm, 2.1 cm of it seen) 3 mm from a tennis ball (seed 6): across the sponge, as
+    perception's first approach turns the hand, F1 came down on the ball and stopped the hand 3 cm over the
+    sponge, which the fingers then closed over (4 grasps in a run, Dec. 2026); no grasp of the sponge keeps
+    its fingers off the ball.  A random pick takes the ball then, approached with the fingers off the
+    sponge; the sponge waits until the ball is out."""
+    rects = _finger_rects(cell)
+    ball_xy, ball_r = np.array([0.441, 0.057]), 0.0325
+    ball = dataclasses.replace(_cluster(*ball_xy, 0.842), extent=(2 * ball_r, 2 * ball_r, 0.031))
+    sponge_xy, sponge_half = np.array([0.413, -0.011]), np.array([0.047, 0.032])
+    sponge = dataclasses.replace(_cluster(*sponge_xy, 0.779, yaw=math.radians(82)),
+                                 extent=(*(2 * sponge_half), 0.021), n_points=400)
+    reply = DetectReply(stamp_ns=1, clusters=(ball, sponge))
+    for k in range(1, 25):
+        out = _detect(cell, _Port(reply, [k]), pick="random", **BOX).outputs
+        corners = _finger_corners(rects, out["approach"])
+        assert out["centroid"][:2] == pytest.approx(ball_xy), k
+        outside = np.abs(corners - sponge_xy) - sponge_half  # > 0 on some axis: off the sponge's footprint
+        assert np.all(outside.max(axis=1) >= 0.0), (k, out["approach"])
+        assert _wall_gap(rects, out["approach"]) >= WALL_GAP_M - GEOM_TOL_M, k
+    # alone, the sponge is taken
+    alone = _detect(cell, _Port(DetectReply(stamp_ns=1, clusters=(sponge,))), pick="random", **BOX).outputs
+    assert alone["centroid"][:2] == pytest.approx(sponge_xy)
+
+
 def test_the_fingertips_stay_over_the_walls(cell):
     reply = DetectReply(stamp_ns=1, clusters=(_cluster(0.5, 0.0, 0.79),))
     tips = FINGERTIP_M["barrett"]
@@ -265,7 +375,7 @@ class _InProcessExecutor:
 @pytest.mark.parametrize("seed", SLOW_SEEDS)
 def test_empty_box_plan_takes_the_objects_out_of_the_box(seed):
     """The real plan, perception on the rendered camera, the right arm: objects leave the box (today the run
-    ends once a failed pick leaves the hand where it cannot get out, or after its 16 looks)."""
+    ends once a failed pick leaves the hand where it cannot get out, or after its 24 looks)."""
     cell = InProcessCell("empty_box", seed=seed)
     box = box_of(seed)
     n = len(objects_in_box(box, cell.world.truth()))

@@ -301,6 +301,54 @@ def test_an_object_with_a_higher_end_is_approached_at_its_centre():
     assert c.approaches[0][:2] == pytest.approx(c.centroid[:2], abs=1e-12)  # on the handle, not the head
 
 
+#: A part cut from merged objects has its footprint centre this near its object's, m (the cut falls within a
+#: band of CUT_BAND_M past the objects' junction).
+CUT_CENTRE_TOL_M = 0.015
+
+
+def test_touching_flat_objects_are_cut_apart_where_the_cluster_is_lowest():
+    # a 9 x 6 x 3 cm sponge end to end with a 12 x 3 x 2.4 cm hammer, turned 30 deg: DBSCAN sees one cluster
+    # 21 cm long, longer than any one object; cut where it is lowest, each part's centre is its object's
+    rng = np.random.default_rng(6)
+    c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    sponge_c, hammer_c = np.array([-0.06, 0.0, 0.775]), np.array([0.045, 0.0, 0.772])
+    sponge = _block(rng, sponge_c, [0.045, 0.03, 0.015]) @ turn.T
+    hammer = _block(rng, hammer_c, [0.06, 0.015, 0.012]) @ turn.T
+    pts = np.vstack([sponge, hammer]) + [0.5, 0.0, 0.0]
+    raw = P.cluster_labels(pts)
+    assert raw.max() == 0  # one cluster
+    labels = P.cut_labels(pts, raw)
+    assert labels.max() == 1
+    truth = [(turn @ sponge_c)[:2] + [0.5, 0.0], (turn @ hammer_c)[:2] + [0.5, 0.0]]
+    centres = [P.horizontal_frame(pts[labels == i])[0] for i in range(2)]
+    for t in truth:
+        assert min(np.hypot(*(cc - t)) for cc in centres) < CUT_CENTRE_TOL_M, (t, centres)
+    # one object, as long as the hammer, or as wide as the roll of tape (a 10 cm ring), is not cut
+    hammer_alone = _block(rng, [0.5, 0.0, 0.78], [0.06, 0.015, 0.012])
+    a, r = rng.uniform(0, 2 * math.pi, 3000), np.sqrt(rng.uniform(0.038**2, 0.05**2, 3000))
+    tape = np.column_stack([0.5 + r * np.cos(a), r * np.sin(a), rng.uniform(0.75, 0.8, 3000)])
+    for one in (hammer_alone, tape):
+        assert P.cut_labels(one, P.cluster_labels(one)).max() == 0
+
+
+def test_four_touching_flat_objects_in_a_row_are_cut_into_four():
+    # four 9 x 6 x 2.5 cm blocks end to end along x, grooved 1.5 cm deep where they meet: one DBSCAN cluster
+    # 36 cm long, cut three times (MAX_CUTS allows the box's five objects), each part's centre its block's
+    rng = np.random.default_rng(7)
+    centres = [np.array([0.36 + 0.09 * i, 0.0, 0.7725]) for i in range(4)]
+    pts = np.vstack([_block(rng, c, [0.045, 0.03, 0.0125]) for c in centres])
+    d = (pts[:, 0] - 0.405) % 0.09
+    pts = pts[(np.minimum(d, 0.09 - d) > 0.004) | (pts[:, 2] < 0.77)]  # the grooves where they meet
+    raw = P.cluster_labels(pts)
+    assert raw.max() == 0
+    labels = P.cut_labels(pts, raw)
+    assert labels.max() == 3
+    parts = [P.horizontal_frame(pts[labels == i])[0] for i in range(4)]
+    for c in centres:
+        assert min(np.hypot(*(p - c[:2])) for p in parts) < CUT_CENTRE_TOL_M, (c, parts)
+
+
 def test_plane_removed_and_two_blobs_clustered():
     rng = np.random.default_rng(2)
     n = 20000

@@ -26,8 +26,9 @@ from services.tools.box_inputs import BELOW_FLOOR_M, box_inputs
 #: The supervisor's word for a preempted plan.
 EMPTY = "supervisor: the box is empty"
 #: Attempts (looks) allowed per strategy by default: the chapter averaged 7.1 (vision) and 30.5 / 32.8
-#: (random / exploration) attempts for five objects.
-MAX_ATTEMPTS = {"vision": 16, "random": 80, "exploration": 80}
+#: (random / exploration) attempts for five objects; vision as plans/empty_box.yaml's default (24: with 16,
+#: seed 0 had 4 objects out by the 9th and spent the last 7 on the toy hammer, Dec. 2026).
+MAX_ATTEMPTS = {"vision": 24, "random": 80, "exploration": 80}
 
 
 @dataclasses.dataclass

@@ -2,7 +2,8 @@
 
 Sec. 3.4.1 (and 3.4.3, Fig. 3.25): the head camera's depth image is back-projected into the base
 frame, cut to a known region (pass-through filter), the support plane (table, or the box's floor) is
-found by RANSAC and removed, and the points left are clustered by DBSCAN.  Each cluster is described
+found by RANSAC and removed, and the points left are clustered by DBSCAN; a cluster too large for one
+object is cut in two where it is lowest (:func:`cut_merged`).  Each cluster is described
 (centre, principal axes, extent, top) and given approach vectors by the *simple grasp generator*:
 top approaches at the top centre of the cluster, hand z down, hand x along the cluster's horizontal
 minor axis (the fingers close across its narrow side), and the same turned 90 deg about z; when touching
@@ -65,6 +66,23 @@ MIN_TOP_POINTS = 10
 TOP_PART_OFFSET_M = 0.025
 #: The cluster "under" its footprint centre: its points within this of it in x, y, m.
 CENTRE_RADIUS_M = 0.01
+#: A cluster whose footprint is longer than this, or wider than MAX_OBJECT_WIDTH_M, is touching objects and
+#: is cut in two, m: the scenarios' longest objects lie within 12 cm (the toy hammer, the stapler), the
+#: widest within 10 cm (the roll of tape, seen up to 1 cm wider); merged pairs in the box measured
+#: 14.5 x 12.3 to 19 x 10 cm (Dec. 2026), and grasps at their middle, between the objects, met nothing
+#: (5 times in a run).
+MAX_OBJECT_LENGTH_M = 0.15
+MAX_OBJECT_WIDTH_M = 0.115
+#: The cut goes across the footprint's major axis, between these fractions of its length, where the
+#: cluster's highest point within CUT_BAND_M of it is lowest (the gap, or the fold, between two objects);
+#: cuts tried every CUT_STEP_M, m.
+CUT_RANGE = (0.3, 0.7)
+CUT_BAND_M = 0.005
+CUT_STEP_M = 0.005
+#: Cuts of one cluster at most (the box's five objects all touching): with 2, four touching objects (seed 0:
+#: sponge, tennis ball, toy hammer, duck) came out in three parts, one of them the ball and the sponge 20 cm
+#: long, whose grasp at its middle came down between them (Dec. 2026).
+MAX_CUTS = 4
 
 
 class PerceptionError(ValueError):
@@ -278,6 +296,51 @@ def cluster_labels(points: np.ndarray, eps_m: float = DBSCAN_EPS_M, min_points: 
     return labels
 
 
+def cut_merged(points: np.ndarray, cuts: int = MAX_CUTS) -> list[np.ndarray]:
+    """A cluster too large for one object (:data:`MAX_OBJECT_LENGTH_M`, :data:`MAX_OBJECT_WIDTH_M`) cut
+    across its footprint's major axis where it is lowest (:data:`CUT_RANGE`), each part again while too
+    large, up to ``cuts`` cuts in all.
+
+    Args:
+        points: (N, 3) m, base frame, one cluster.
+
+    Returns:
+        Index arrays into ``points``, one per part (the whole when it is not cut, or a part would have fewer
+        than MIN_CLUSTER_POINTS points).
+    """
+    whole = np.arange(len(points))
+    if cuts <= 0 or len(points) < 2 * MIN_CLUSTER_POINTS:
+        return [whole]
+    centre, major, _, width = horizontal_frame(points)
+    if width[0] <= MAX_OBJECT_LENGTH_M and width[1] <= MAX_OBJECT_WIDTH_M:
+        return [whole]
+    along = (points[:, :2] - centre) @ major
+    lo = float(along.min())
+    length = float(along.max()) - lo
+    tried = np.arange(lo + CUT_RANGE[0] * length, lo + CUT_RANGE[1] * length, CUT_STEP_M)
+    if not len(tried):
+        return [whole]
+    heights = [float(points[np.abs(along - c) <= CUT_BAND_M, 2].max(initial=-np.inf)) for c in tried]
+    cut = float(tried[int(np.argmin(heights))])
+    parts = [whole[along < cut], whole[along >= cut]]
+    if min(len(p) for p in parts) < MIN_CLUSTER_POINTS:
+        return [whole]
+    first = [parts[0][i] for i in cut_merged(points[parts[0]], cuts - 1)]
+    return first + [parts[1][i] for i in cut_merged(points[parts[1]], cuts - len(first))]
+
+
+def cut_labels(points: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """:func:`cluster_labels`' labels with every cluster :func:`cut_merged`, renumbered largest first."""
+    parts = []
+    for i in range(int(labels.max(initial=-1)) + 1):
+        members = np.flatnonzero(labels == i)
+        parts += [members[p] for p in cut_merged(points[members])]
+    out = np.full(len(points), -1, dtype=int)
+    for new, members in enumerate(sorted(parts, key=len, reverse=True)):
+        out[members] = new
+    return out
+
+
 def principal_axes(points: np.ndarray) -> np.ndarray:
     """PCA of a point set: (3, 3) rotation whose columns are the eigenvectors, major first, right-handed.
 
@@ -467,7 +530,8 @@ def segment(points: np.ndarray, pixels: np.ndarray, bounds_min: Sequence[float],
     plane = fit_support_plane(pts, seed)
     up = above_plane(pts, plane)
     pts, pix = pts[up], pix[up]
-    return Segmentation(points=pts, pixels=pix, labels=cluster_labels(pts), plane=plane, n_inside=n_inside)
+    labels = cut_labels(pts, cluster_labels(pts))
+    return Segmentation(points=pts, pixels=pix, labels=labels, plane=plane, n_inside=n_inside)
 
 
 def detect(points: np.ndarray, pixels: np.ndarray, bounds_min: Sequence[float], bounds_max: Sequence[float],

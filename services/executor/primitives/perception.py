@@ -64,6 +64,27 @@ ACROSS_TURN_RAD = math.radians(15.0)
 #: An approach point this near the cluster's footprint centre is one object's (perception approaches merged
 #: objects over the top of the highest, off the centre), m.
 ONE_OBJECT_TOL_M = 1e-3
+#: The open fingers seen from above, per hand kind: each finger's footprint as (x_min, x_max, y_min, y_max)
+#: in the hand frame, m (models/barrett_bh8.xml, its default cylindrical preshape open: F1 and F2 at
+#: (0.05, +-0.025), F3 at (-0.05, 0), each 1.8 x 2 cm).  The room along the hand x alone misses F1 and F2
+#: standing 2.5 cm off it: turned 30 deg in a corner, F2 met the wall's top (7 grasps in a run, Dec. 2026).
+FINGER_FOOTPRINT_M = {"barrett": ((0.041, 0.059, 0.015, 0.035), (0.041, 0.059, -0.035, -0.015),
+                                  (-0.059, -0.041, -0.01, 0.01))}
+#: Where no approach has the room, the fingers may reach this far past the region's edge (m): the region
+#: stands 1.5 cm inside the walls (services/tools/box_inputs.py), so 5 mm stay to the wall.
+FOOTPRINT_SLACK_M = 0.01
+#: Of the turns tried where none has the room, a random pick draws among those whose fingers clear the
+#: region's edge within this of the clearest (m): a retry differs, as the world may not.
+FOOTPRINT_DRAW_M = 0.005
+#: Hand yaws tried, over a whole turn (the Barrett's F3 stands alone on one side), where none has the room.
+FOOTPRINT_YAW_STEPS = 24
+#: The open fingers come down this far at least from the other objects' footprints, where some approach
+#: allows it, m (a finger landing on a tennis ball beside a sponge stopped the hand 3 cm over the sponge,
+#: which the fingers then closed over, 4 times in a run, Dec. 2026).
+OTHERS_GAP_M = 0.005
+#: A footprint's corner points sampled per side, to test it against another's (m-scale shapes; 3: the
+#: corners and the middle of each side).
+RECT_SAMPLES = 3
 
 
 class _Asking(Primitive):
@@ -133,6 +154,25 @@ def footprint_elongation(cluster: ObjectCluster) -> float:
     """Length over width of the cluster's horizontal footprint (1 for a round footprint)."""
     long_side, short_side = footprint_sides(cluster)
     return long_side / short_side if short_side > 1e-6 else math.inf
+
+
+def footprint_rect(cluster: ObjectCluster) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cluster's horizontal footprint as a rectangle: (centre (2,), axes (2, 2) its columns the unit
+    sides, half sizes (2,)), m; its two most horizontal principal axes flattened."""
+    axes = np.asarray(cluster.axes, dtype=float).reshape(3, 3)
+    horizontal = np.argsort(-np.linalg.norm(axes[:2, :], axis=0))[:2]
+    sides = axes[:2, horizontal]
+    sides = sides / np.maximum(np.linalg.norm(sides, axis=0), 1e-9)
+    half = np.array([float(cluster.extent[j]) / 2 for j in horizontal])
+    return np.asarray(cluster.centroid[:2], dtype=float), sides, half
+
+
+def rect_distance(points: np.ndarray, rect) -> np.ndarray:
+    """Signed distance (N,) m of points (N, 2) to a :func:`footprint_rect` (negative inside)."""
+    centre, sides, half = rect
+    local = np.abs((points - centre) @ sides) - half
+    outside = np.linalg.norm(np.maximum(local, 0.0), axis=1)
+    return outside + np.minimum(local.max(axis=1), 0.0)
 
 
 def _pose(pos: np.ndarray, rot: np.ndarray) -> tuple[float, ...]:
@@ -205,6 +245,7 @@ class DetectObjects(_Asking):
     def __init__(self, params, common, embodiment):
         super().__init__(params, common, embodiment)
         self.fingertip = self.fingertip_m(params.fingertip_m)
+        self.others: list[ObjectCluster] = []  # the objects not chosen, whose tops the fingers keep off
 
     def ask(self) -> concurrent.futures.Future:
         p = self.params
@@ -223,10 +264,9 @@ class DetectObjects(_Asking):
         # a random pick draws from (seed, the snapshot stamp): a retry, on a later snapshot, may take another
         # object or approach (the one it failed on may be out of the arm's reach); a run repeats with its seed
         rng = np.random.default_rng([self.params.seed, max(int(answer.stamp_ns), 0)])
-        chosen = self._choose(objects, rng)
-        if not chosen.approaches:
+        chosen, grasp = self._choose_graspable(objects, tick, rng)
+        if grasp is None:
             return Outcome(BaseEvent.FAILURE.value, "detect_objects: the object has no approach vector")
-        grasp = self._best_approach(chosen, tick, rng)
         rot = quat_to_rot(grasp[3:])
         hand = np.array(grasp[:3]) - rot[:, 2] * (self.fingertip + self.params.clearance_m)
         tips_z = float(hand[2] + rot[2, 2] * self.fingertip)
@@ -240,6 +280,30 @@ class DetectObjects(_Asking):
                        outputs={"approach": approach, "approach_waypoints": [above],
                                 "carry_waypoints": [above], "centroid": tuple(chosen.centroid),
                                 "extent": tuple(chosen.extent), "count": len(objects)})
+
+    def _choose_graspable(self, objects: list[ObjectCluster], tick: Tick, rng: np.random.Generator
+                          ) -> tuple[ObjectCluster, tuple[float, ...] | None]:
+        """The object of the ``pick`` strategy and its approach (:meth:`_best_approach`; None: it has no
+        approach).  A random pick draws the objects in a random order and takes the first whose approach
+        keeps the open fingers within the region (:data:`FOOTPRINT_SLACK_M`) and off the other objects
+        (:data:`OTHERS_GAP_M`), the first drawn when none does: an object whose every approach lands a finger
+        on its neighbour waits until that one is out (a sponge beside a tennis ball, Dec. 2026)."""
+        if self.params.pick != "random" or self.embodiment.hand_kind not in FINGER_FOOTPRINT_M:
+            chosen = self._choose(objects, rng)
+            self.others = [c for c in objects if c is not chosen]
+            return chosen, (self._best_approach(chosen, tick, rng) if chosen.approaches else None)
+        first = None
+        for i in rng.permutation(len(objects)):
+            chosen = objects[int(i)]
+            self.others = [c for c in objects if c is not chosen]
+            grasp = self._best_approach(chosen, tick, rng) if chosen.approaches else None
+            if first is None:
+                first = (chosen, grasp, self.others)
+            if grasp is not None and self._wall_clearance(grasp) >= -FOOTPRINT_SLACK_M - 1e-12 and \
+                    self._others_clearance(grasp) >= OTHERS_GAP_M - 1e-12:
+                return chosen, grasp
+        chosen, grasp, self.others = first
+        return chosen, grasp
 
     def _choose(self, objects: list[ObjectCluster], rng: np.random.Generator) -> ObjectCluster:
         """The object of the ``pick`` strategy (``rng`` draws a random pick)."""
@@ -331,6 +395,79 @@ class DetectObjects(_Asking):
         turns = [self._clear_sides(a) for a in self._turns(approach)]
         return [a for a in turns if self._room(a) >= self.params.finger_room_m]
 
+    def _finger_points(self, approach: tuple[float, ...]) -> np.ndarray:
+        """(N, 2) m: points of the open fingers' footprints (:data:`FINGER_FOOTPRINT_M`) at ``approach``, in
+        the base xy: each one's corners and the middles of its sides."""
+        rot = quat_to_rot(approach[3:])[:2, :2]
+        t = np.linspace(0.0, 1.0, RECT_SAMPLES)
+        local = np.array([(x0 + (x1 - x0) * u, y0 + (y1 - y0) * v)
+                          for x0, x1, y0, y1 in FINGER_FOOTPRINT_M[self.embodiment.hand_kind]
+                          for u in t for v in t if u in (0.0, 1.0) or v in (0.0, 1.0)])
+        return np.asarray(approach[:2], dtype=float) + local @ rot.T
+
+    def _wall_clearance(self, approach: tuple[float, ...]) -> float:
+        """How far (m) the open fingers stay inside the region's xy at ``approach``; negative when one is
+        outside."""
+        xy = self._finger_points(approach)
+        lo, hi = np.asarray(self.params.bounds_min[:2]), np.asarray(self.params.bounds_max[:2])
+        return float(min((xy - lo).min(), (hi - xy).min()))
+
+    def _others_clearance(self, approach: tuple[float, ...]) -> float:
+        """How far (m) the open fingers at ``approach`` come down from the other objects' footprints
+        (:func:`footprint_rect`); negative: a finger over one; inf with none (or no footprint)."""
+        if self.embodiment.hand_kind not in FINGER_FOOTPRINT_M or not self.others:
+            return math.inf
+        xy = self._finger_points(approach)
+        return float(min(rect_distance(xy, footprint_rect(c)).min() for c in self.others))
+
+    def _clear_of_others(self, approaches: list[tuple[float, ...]]) -> list[tuple[float, ...]]:
+        """Those of ``approaches``, and of the same turned half a turn (the fingers close along the same
+        line, F3 and the F1/F2 pair swapped), whose open fingers keep :data:`OTHERS_GAP_M` from the other
+        objects' footprints; ``approaches`` as they are when none does."""
+        if not self.others or self.embodiment.hand_kind not in FINGER_FOOTPRINT_M:
+            return approaches
+        turned = [(*a[:3], *rot_to_quat(quat_to_rot(a[3:]) @ np.diag([-1.0, -1.0, 1.0])).tolist())
+                  for a in approaches]
+        clear = [a for a in approaches + turned if self._others_clearance(a) >= OTHERS_GAP_M - 1e-12]
+        return clear or approaches
+
+    def _clearance_score(self, approach: tuple[float, ...]) -> float:
+        """How far (m) the open fingers at ``approach`` clear both the region's edge less
+        :data:`FOOTPRINT_SLACK_M` and the other objects by :data:`OTHERS_GAP_M` (negative: one not)."""
+        return min(self._wall_clearance(approach) + FOOTPRINT_SLACK_M,
+                   self._others_clearance(approach) - OTHERS_GAP_M)
+
+    def _clearest(self, approach: tuple[float, ...], rng: np.random.Generator,
+                  cluster: ObjectCluster | None = None) -> tuple[float, ...]:
+        """Where no approach has the fingers' room: of :data:`FOOTPRINT_YAW_STEPS` yaws over a whole turn at
+        ``approach``'s point, each as it is and moved along its hand y (:meth:`_clear_sides`), one whose
+        open fingers clear most the region's edge (short of it by no more than :data:`FOOTPRINT_SLACK_M`)
+        and the other objects (by :data:`OTHERS_GAP_M`): a random pick draws among those within
+        :data:`FOOTPRINT_DRAW_M` of the clearest, and, for an elongated ``cluster``, the same slid
+        :data:`ACROSS_SLIDE_M` either way along its length that clear as much; the other picks take the
+        clearest.  A hand kind with no footprint takes :meth:`_roomiest_turn`."""
+        if self.embodiment.hand_kind not in FINGER_FOOTPRINT_M:
+            return self._clear_sides(self._roomiest_turn(approach))
+        tried = [(*approach[:3], *rot_to_quat(down_rotation(2 * math.pi * k / FOOTPRINT_YAW_STEPS)).tolist())
+                 for k in range(FOOTPRINT_YAW_STEPS)]
+        tried += [self._clear_sides(a) for a in tried]
+        scores = np.array([self._clearance_score(a) for a in tried])
+        best = int(np.argmax(scores))
+        if self.params.pick != "random":
+            return tried[best]
+        floor = max(scores[best] - FOOTPRINT_DRAW_M, min(scores[best], 0.0)) - 1e-12
+        near = [tried[i] for i, s in enumerate(scores) if s >= floor]
+        if cluster is not None and footprint_elongation(cluster) >= ELONGATED_RATIO:
+            # the clearest turn of a toy hammer whose head lay 1 cm from a wall was one approach, the fingers
+            # across the head, a fingertip landing on it 6 times running (Dec. 2026): slid along the object
+            # (toward its other end, the handle) a retry closes across another part of it
+            _, sides, half = footprint_rect(cluster)
+            along = np.array([*sides[:, int(np.argmax(half))], 0.0])
+            slid = [(*(np.asarray(a[:3]) + s * ACROSS_SLIDE_M * along).tolist(), *a[3:])
+                    for a in near for s in (-1, 1)]
+            near += [a for a in slid if self._clearance_score(a) >= floor]
+        return near[int(rng.integers(len(near)))]
+
     def _roomiest_turn(self, approach: tuple[float, ...]) -> tuple[float, ...]:
         """Of :meth:`_turns` of ``approach``, the one whose hand x has the most room (the approach itself
         when none has more)."""
@@ -357,14 +494,17 @@ class DetectObjects(_Asking):
         """
         approaches = [self._clear_sides(a) for a in cluster.approaches]
         rooms = [self._room(a) for a in approaches]
-        fits = [a for a, r in zip(approaches, rooms, strict=True) if r >= self.params.finger_room_m]
-        turn = cluster.approaches[int(np.argmax(rooms))]  # turned at its own point, then moved
-        candidates = fits or [self._clear_sides(self._roomiest_turn(turn))]
+        fits = self._clear_of_others(
+            [a for a, r in zip(approaches, rooms, strict=True) if r >= self.params.finger_room_m])
         # over the top of one of several merged objects (off the footprint centre), the footprint is not that
         # object's and its elongation says nothing of it: the draw decides, and varies a retry (a rubber duck
         # merged with the toy hammer was approached the same way 4 times running, Dec. 2026)
         alone = math.dist(cluster.approaches[0][:2], cluster.centroid[:2]) < ONE_OBJECT_TOL_M
-        if alone and footprint_elongation(cluster) >= ELONGATED_RATIO:
+        elongated = alone and footprint_elongation(cluster) >= ELONGATED_RATIO
+        # no room (a corner): the turn whose open fingers clear the walls most, drawn among the nearly
+        # clearest (one fixed turn, F2 on a wall's top, was repeated 7 times in a run, Dec. 2026)
+        candidates = fits or [self._clearest(cluster.approaches[0], rng, cluster)]
+        if elongated:
             # perception's first approach closes the fingers across the narrow side; along the long side the
             # fingertips land on a flat object's top and close over it (a sponge 4 cm from a wall, 8 times in
             # a run, Dec. 2026): by a wall, the hand moves off it along its x while the object fits between
@@ -375,14 +515,14 @@ class DetectObjects(_Asking):
                     return across
                 # a retry (a later snapshot) draws one of its variants, still across: the same grasp of a
                 # still world fails the same way (a toy hammer by a wall, 10 times in a run, Dec. 2026)
-                variants = [across, *self._across_variants(across)]
+                variants = self._clear_of_others([across, *self._across_variants(across)])
                 return variants[int(rng.integers(len(variants)))]
         if self.params.pick == "random":
             if not alone:
                 # nor do its axes say how to turn the hand: every turn with the room is drawn from, so a retry
                 # turns the fingers elsewhere around the top (a duck leaning on the toy hammer: the same
                 # approach, a fingertip on the head, 9 times in a run, Dec. 2026)
-                candidates = candidates + self._roomy_turns(cluster.approaches[0])
+                candidates = self._clear_of_others(candidates + self._roomy_turns(cluster.approaches[0]))
             return candidates[int(rng.integers(len(candidates)))]
         x_now = quat_to_rot(tick.arm.ee_pose[3:])[:, 0]
         return max(candidates, key=lambda a: abs(float(quat_to_rot(a[3:])[:, 0] @ x_now)))
