@@ -35,6 +35,8 @@ from tests.zenoh_helpers import ROOT, free_port
 SEED, MIN_REMOVED = 1, 1
 #: Wall seconds for one demo run (lockstep on two shared cores: 7 to 13 minutes measured).
 DEMO_TIMEOUT_S = 3000
+#: Looks allowed the CI's demo run.
+CI_ATTEMPTS = 16
 HAND_QUAT = (0.0, 1.0, 0.0, 0.0)  # pointing down, hand x along base x
 POSE_TOL_M = 1e-9
 UNIT_TOL = 1e-9
@@ -164,10 +166,13 @@ def assert_trace_shows_the_run(text: str, cell: str) -> None:
 @pytest.mark.slow
 def test_demo_takes_the_objects_out_and_records_the_run(tmp_path):
     cell = "demobox"
-    out, text = run_demo(tmp_path, cell, "--seed", str(SEED))
+    # 16 looks, not the plan's 24: the test asks for a run that takes objects out, not for an empty box
+    # (tests/test_demo.py's unstable test does), and 24 looks of a box that does not empty add ~20 min to CI
+    out, text = run_demo(tmp_path, cell, "--seed", str(SEED), "--max-attempts", str(CI_ATTEMPTS))
     fig = summary_figures(text)
     assert fig["removed"] >= MIN_REMOVED, text[-3000:]
     assert fig["attempts"] >= fig["grasped"] >= fig["removed"], fig  # nothing leaves the box ungrasped
+    assert fig["attempts"] <= CI_ATTEMPTS, fig  # the demo's bound on looks reached the plan
     assert fig["sim_s"] > 0 and fig["wall_s"] > 0, fig
     emptied = fig["removed"] == OBJECTS
     assert (out.returncode == 0) == emptied == fig["success"], (out.returncode, fig)

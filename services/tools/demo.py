@@ -374,6 +374,8 @@ def empty_box_job(session: zenoh.Session, args: argparse.Namespace, cell: Cell) 
             inputs = {**box_inputs(args.seed, hand_quat(bus, args.cell)), "strategy": args.strategy}
             if args.strategy != "vision":  # no none_left from random: the plan's bound on attempts ends it
                 inputs["max_attempts"] = BLIND_ATTEMPTS
+            if args.max_attempts is not None:
+                inputs["max_attempts"] = args.max_attempts
             say(f"submitting {PLAN.relative_to(ROOT)} on {EMBODIMENT} (seed {args.seed}, {args.strategy} "
                 "strategy)")
             answer = submit(bus, args.cell, inputs)
@@ -487,6 +489,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--clock", choices=["realtime", "lockstep"], default="lockstep",
                    help="lockstep (default): the sim waits for every driver, runs repeat more nearly; "
                         "realtime: paced to the wall clock")
+    p.add_argument("--max-attempts", type=int, default=None,
+                   help="looks before the plan gives up (default: the plan's for vision, "
+                        f"{BLIND_ATTEMPTS} for the blind strategies)")
     p.add_argument("--timeout", type=float, default=3600.0,
                    help="wall seconds for the plan, then it is cancelled")
     p.add_argument("-f", "--file", default="deploy/compose.yaml")
