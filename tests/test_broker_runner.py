@@ -365,9 +365,10 @@ def test_a_loop_past_max_visits_ends_by_its_edge():
     events = []
     run = PlanRun(library_task("empty_box"), tasks.Library(), EMPTY_BOX_INPUTS, on_event=events.append)
     assert run.run(ex) == "failure"
-    assert sum(1 for name, _ in ex.calls if name == "approach_vector") == 16
+    looks = library_task("empty_box").inputs["max_attempts"]["default"]  # the plan's bound, 24
+    assert sum(1 for name, _ in ex.calls if name == "approach_vector") == looks
     stop = [e for e in events if e.kind == "event" and e.name == "max_visits"]
-    assert stop and "look entered 17 times (max 16)" in stop[0].detail
+    assert stop and f"look entered {looks + 1} times (max {looks})" in stop[0].detail
     # a blind strategy, given more attempts
     ex = ScriptedExecutor(approach_vector=[_found(0.4)] * 40, grasp=[NodeResult("no_contact")] * 40)
     inputs = {**EMPTY_BOX_INPUTS, "strategy": "random", "max_attempts": 30, "over_z": 0.9}
