@@ -92,3 +92,26 @@ def test_exploration_of_an_empty_box_sweeps_all_of_it_then_none_left():
     swept = (hi - lo) - 2 * reach
     assert out.outputs["explored_m"] > 2 * swept[0] + swept[1], out.outputs
     assert cell.tick_of(SIDE).arm.ee_pose[2] > inputs["over_z"] + FINGERTIP_M["barrett"] - 0.01
+
+
+def test_exploration_approaches_no_nearer_the_walls_than_its_sweep():
+    """A contact by a wall, and the lead past it, can put the point over the wall's top: the approach keeps
+    the open hand inside the region, as the sweep does (a fingertip on a wall's top hooks the wall)."""
+    from services.executor.primitives.strategies import _Exploration
+
+    cell = InProcessCell("empty_box", seed=SEED)
+    tick = cell.tick_of(SIDE)
+    inputs = box_inputs(SEED, tick.arm.ee_pose[3:])
+    values = {"strategy": "exploration", "bounds_min": inputs["box_min"], "bounds_max": inputs["box_max"],
+              "top_m": inputs["over_z"], "floor_z_m": inputs["floor_z"]}
+    prim = ApproachVector(make_params(ApproachVectorParams, values), CommonParams(timeout_s=TIMEOUT_S),
+                          cell.embodiment(SIDE))
+    ex = _Exploration(prim, tick)
+    prim.rng = np.random.default_rng(0)
+    prim.draw_seed = 0
+    inside = (ex.lo + ex.hi) / 2
+    for point in ([ex.hi[0] + 0.03, ex.hi[1] + 0.02], [ex.lo[0] - 0.05, inside[1]], inside.tolist()):
+        ex.found = (np.array([*point, inputs["floor_z"] + 0.03]), "a test contact")
+        hand = np.array(ex._result(tick).outputs["approach"][:2])
+        assert (hand >= ex.lo - 1e-9).all() and (hand <= ex.hi + 1e-9).all(), (point, hand)
+        assert np.allclose(hand, np.clip(point, ex.lo, ex.hi), atol=1e-9)  # the nearest such point

@@ -181,6 +181,27 @@ def test_random_strategy_draws_top_approaches_inside_the_region_and_retries_diff
     assert len({tuple(o["approach"]) for o in outs}) == 3
 
 
+def test_random_strategy_keeps_the_open_hand_inside_the_region():
+    """Every random approach leaves the open hand's reach (FINGER_REACH_M and SWEEP_CLEARANCE_M) inside the
+    region at its yaw: one whose fingertip came down on a wall's top hooked the wall (193 N on F3's proximal
+    link, in process, Dec. 2026) and the run ended."""
+    from services.executor.primitives.strategies import FINGER_REACH_M, SWEEP_CLEARANCE_M, ApproachVector
+
+    cell = InProcessCell("empty")
+    lo, hi = (0.4, -0.06, 0.76), (0.6, 0.06, 0.9)  # 20 x 12 cm: the hand fits only near along base x
+    reach = np.array(FINGER_REACH_M["barrett"]) + SWEEP_CLEARANCE_M
+    corners = np.array([[sx * reach[0], sy * reach[1]] for sx in (-1, 1) for sy in (-1, 1)])
+    xs = []
+    for seed in range(20):
+        o = run_in(cell, ApproachVector, {"strategy": "random", "bounds_min": lo, "bounds_max": hi,
+                                          "seed": seed}, ScriptedPort())[0].outcome.outputs
+        rot = quat_to_rot(o["approach"][3:])
+        xy = np.array(o["approach"][:2]) + corners @ rot[:2, :2].T
+        assert (xy >= np.array(lo[:2]) - 1e-9).all() and (xy <= np.array(hi[:2]) + 1e-9).all(), (seed, xy)
+        xs.append(o["approach"][0])
+    assert max(xs) - min(xs) > 0.03  # still spread over the room there is
+
+
 def test_every_approach_vector_gives_the_way_up_to_over_the_regions_middle():
     """``over_centre``: over the region's middle at the height of ``above``, the approach's orientation (a
     plan's way out for a hand caught on a wall: inward and up, away from any of them)."""

@@ -2,8 +2,10 @@
 
 ``approach_vector`` is a perceptual primitive with a ``strategy``:
 
-* ``random``: a top approach at a uniformly random point of the known region (the box's inside), at a
-  random yaw; it never runs out (a supervisor outside the plan decides the box is empty);
+* ``random``: a top approach at a random yaw over a uniformly random point of the known region (the box's
+  inside) where the open hand fits (``sweep_margin_m`` from the region's sides at that yaw: a fingertip
+  that came down on a wall's top hooked the wall and the run ended, Dec. 2026); it never runs out (a
+  supervisor outside the plan decides the box is empty);
 * ``vision``: the top approach of a randomly chosen cluster perception finds in the region: the
   ``detect_objects`` primitive with a random ``pick`` (its approach leaves the open fingers room inside the
   region, its fingertips no lower than ``top_m``); ``none_left`` when there is none;
@@ -12,8 +14,9 @@
   against the known floor, ``floor_z_m``) tells an object from the floor; on the floor, the hand rises to
   ``sweep_height_m`` and sweeps the box in rows along base x, ``row_spacing_m`` apart, until the wrist or
   a fingertip feels a contact: an object, approached from the top over the contact point (a little past
-  it, ``lead_m``: the touching fingertip is at the object's near side).  The hand then rises back over the
-  box.  ``none_left`` after the whole trajectory without a contact.
+  it, ``lead_m``: the touching fingertip is at the object's near side; no nearer the region's sides than the
+  sweep).  The hand then rises back over the box.  ``none_left`` after the whole trajectory without a
+  contact.
 
 ``error`` adds the chapter's perturbation to the approach (seeded, recorded in the outputs):
 ``sec_3_4_1``: U(0, 5) cm on each axis and U(0, 15) deg about each axis; ``sec_3_4_2``: U(0, 1.5) cm on
@@ -103,8 +106,8 @@ class ApproachVectorParams:
     row_spacing_m: float = param(0.03, unit="m", lo=0.005, hi=0.5, doc="exploration: distance between rows")
     sweep_margin_m: tuple[float, ...] | None = param(
         None, unit="m", length=2, lo=0.0, hi=0.5,
-        doc="exploration: the hand's half extent (hand x, y) kept from the region's sides; None: the open "
-            "fingertips' reach and 1 cm")
+        doc="random, exploration: the hand's half extent (hand x, y) kept from the region's sides; None: the "
+            "open fingertips' reach and 1 cm")
     explore_speed_m_s: float = param(0.02, unit="m/s", lo=0.001, hi=0.1,
                                      doc="exploration: guarded-move speed")
     explore_force_n: float = param(3.0, unit="N", lo=0.2, hi=50.0,
@@ -154,7 +157,7 @@ class ApproachVector(Primitive):
         self.exploration: _Exploration | None = None
         self.vision: DetectObjects | None = None
         self.outcome: Outcome | None = None
-        if params.strategy == "exploration":
+        if params.strategy in ("random", "exploration"):
             self.margin = self._margin(params.sweep_margin_m)
         if params.strategy == "vision":
             self.vision = DetectObjects(make_params(DetectObjectsParams, self._vision_values()),
@@ -215,9 +218,12 @@ class ApproachVector(Primitive):
         return float(self.params.bounds_max[2] if self.params.top_m is None else self.params.top_m)
 
     def _random(self) -> Outcome:
-        lo, hi = np.array(self.params.bounds_min), np.array(self.params.bounds_max)
-        point = np.array([*self.rng.uniform(lo[:2], hi[:2]), self.top_z()])
-        rot = down_rotation(float(self.rng.uniform(-math.pi / 2, math.pi / 2)))
+        for _ in range(YAW_DRAWS):  # a yaw at which the open hand fits (in a narrow region, not every one)
+            rot = down_rotation(float(self.rng.uniform(-math.pi / 2, math.pi / 2)))
+            if hand_fits(self.params.bounds_min, self.params.bounds_max, rot, self.margin):
+                break
+        lo, hi = hand_region(self.params.bounds_min, self.params.bounds_max, rot, self.margin)
+        point = np.array([*self.rng.uniform(lo, hi), self.top_z()])
         return self._found(self._hand_over(point, rot), rot, "random point in the region")
 
     def _seen(self, result: Outcome) -> Outcome:
@@ -276,13 +282,7 @@ class _Exploration:
         p = owner.params
         self.owner, self.p = owner, p
         self.rot = down_rotation(yaw_of(tick.arm.ee_pose[3:]))
-        # the open hand's half extent in the base frame, at this yaw
-        r2 = np.abs(self.rot[:2, :2])
-        mx, my = r2 @ np.array(owner.margin)
-        lo = np.array(p.bounds_min[:2]) + [mx, my]
-        hi = np.array(p.bounds_max[:2]) - [mx, my]
-        mid = (np.array(p.bounds_min[:2]) + np.array(p.bounds_max[:2])) / 2
-        self.lo, self.hi = np.where(lo <= hi, lo, mid), np.where(lo <= hi, hi, mid)
+        self.lo, self.hi = hand_region(p.bounds_min, p.bounds_max, self.rot, owner.margin)
         n_rows = int(math.ceil((self.hi[1] - self.lo[1]) / p.row_spacing_m - 1e-9)) + 1
         self.rows = np.linspace(self.lo[1], self.hi[1], n_rows) if n_rows > 1 else np.array([self.lo[1]])
         self.floor = float(p.floor_z_m)
@@ -421,9 +421,48 @@ class _Exploration:
                            measurements={**self.owner.measurements, "count": 0.0},
                            outputs={"strategy": "exploration", "explored_m": self.explored, "count": 0})
         point, what = self.found
-        top = np.array([point[0], point[1], self.owner.top_z()])
+        # over an object by a wall the point past the contact can be where the open fingers land on the wall
+        xy = np.clip(point[:2], self.lo, self.hi)
+        top = np.array([xy[0], xy[1], self.owner.top_z()])
         return self.owner._found(self.owner._hand_over(top, self.rot), self.rot, what,
                                  contact_point=tuple(point.tolist()), explored_m=self.explored)
+
+
+#: Yaws a random approach draws at most, looking for one at which the open hand fits in the region (the last
+#: drawn is taken if none does: its point is the region's middle on the axis that is too narrow).
+YAW_DRAWS = 64
+
+
+def _hand_extent(rot: np.ndarray, margin) -> np.ndarray:
+    """(2,) m: the open hand's half extent along base x and y at orientation ``rot`` (3, 3), from its half
+    extent ``margin`` (2,) along hand x and y."""
+    return np.abs(rot[:2, :2]) @ np.asarray(margin, dtype=float)
+
+
+def hand_fits(bounds_min, bounds_max, rot: np.ndarray, margin) -> bool:
+    """Whether the open hand (half extent ``margin`` (2,) along hand x, y, m) fits in the region's x, y at
+    orientation ``rot`` (3, 3)."""
+    room = np.asarray(bounds_max[:2], dtype=float) - np.asarray(bounds_min[:2], dtype=float)
+    return bool((2.0 * _hand_extent(rot, margin) <= room + 1e-12).all())
+
+
+def hand_region(bounds_min, bounds_max, rot: np.ndarray, margin) -> tuple[np.ndarray, np.ndarray]:
+    """Where the hand's axis may be for the open hand to fit in the region at orientation ``rot``.
+
+    Args:
+        bounds_min, bounds_max: (3,) the region's corners, base frame, m (only x and y are used).
+        rot: (3, 3) the hand's orientation (pointing down).
+        margin: (2,) the open hand's half extent along hand x and y, m.
+
+    Returns:
+        (lo, hi), each (2,) base x, y, m: the region shrunk by the hand's half extent in the base frame; an
+        axis on which the hand does not fit collapses to the region's middle.
+    """
+    m = _hand_extent(rot, margin)
+    lo = np.asarray(bounds_min[:2], dtype=float) + m
+    hi = np.asarray(bounds_max[:2], dtype=float) - m
+    mid = (np.asarray(bounds_min[:2], dtype=float) + np.asarray(bounds_max[:2], dtype=float)) / 2
+    return np.where(lo <= hi, lo, mid), np.where(lo <= hi, hi, mid)
 
 
 LEGS = ("descend", "lift", "sweep", "step", "retreat")
