@@ -32,8 +32,22 @@ nodes:
     # the waypoint 20 cm over the approach keeps the fingertips above the walls on the way in and out
     params: {strategy: $inputs.strategy, bounds_min: $inputs.box_min, bounds_max: $inputs.box_max,
              pick: $inputs.pick, seed: $inputs.seed, above_m: 0.2, top_m: $inputs.over_z,
-             floor_z_m: $inputs.floor_z, error: $inputs.error, timeout_s: 300.0}
-    on: {found: take_out, none_left: success, max_visits: failure, default: failure}
+             floor_z_m: $inputs.floor_z, error: $inputs.error, timeout_s: 300.0, push_cornered: true}
+    on: {found: take_out, cornered: to_push, none_left: success, max_visits: failure, default: failure}
+  # vision: a compact object in a corner, where every approach puts an open finger on a wall's top (a tennis
+  # ball: 16 grasps of 16, Dec. 2026): the hook's straight finger on its top rolls or slides it toward the
+  # box's middle, then the hand gets out and looks again.  Three pushes in a run at most, then the grasp
+  - id: to_push
+    primitive: transport
+    max_visits: 3
+    params: {target: $nodes.look.outputs.push_above, obstacles: $inputs.walls, planner_clearance_m: 0.0}
+    on: {success: push, max_visits: take_out, default: climb_out}
+  - id: push
+    primitive: slide
+    # (the slide test's: the hook's other fingers 0.3 closed, 1 cm/s in the 5-9 N band)
+    params: {approach: $nodes.look.outputs.push_approach, target_position: $nodes.look.outputs.push_target,
+             aperture: 0.3, target_velocity_m_s: 0.01, timeout_s: 40.0}
+    on: {default: let_go}
   - id: take_out
     task: pick_and_place
     params:

@@ -31,10 +31,12 @@ from services.executor.primitives.perception import (
     CLOSE_SHIFT_GAP_M,
     FINGER_FACE_M,
     FINGERTIP_M,
+    HOOK_FINGER_M,
     MAX_SIDE_SHIFT_M,
     PINCH_FOOTPRINT_M,
     PINCH_MARGIN_M,
     PINCH_SPAN_M,
+    PUSH_CLEARANCE_M,
 )
 from services.experiment.box_truth import box_of, objects_in_box
 from services.hand.hands import KINDS
@@ -359,6 +361,34 @@ def test_a_flat_object_against_a_wall_is_pinched_along_its_length(cell):
                                approaches=tuple((0.5, 0.0, *a[2:]) for a in sponge.approaches))
     assert _detect(cell, _Port(DetectReply(stamp_ns=1, clusters=(free,))), pick="random",
                    **BOX).outputs["preshape"] == "default"
+
+
+def test_a_ball_in_a_corner_is_pushed_out_before_a_grasp(cell):
+    """A tennis ball 9 mm from the +x wall and 17 mm from the +y one (as perception saw it over the bus, Dec.
+    2026: 16 grasps of 16 brought F3 down on a wall's top).  No approach keeps the open fingers off the walls,
+    so with ``push_cornered`` the look says ``cornered``: the hook's finger over the ball's top, the hand's x
+    toward the region's middle, and the target ``push_m`` further that way; the grasp's approach is there too.
+    Without ``push_cornered``, and for the same ball in the middle, the look says ``found``."""
+    ball = dataclasses.replace(_cluster(0.608, 0.06, 0.827, yaw=0.3), extent=(0.063, 0.061, 0.03))
+    reply = DetectReply(stamp_ns=1, clusters=(ball,))
+    out = _detect(cell, _Port(reply), pick="random", push_cornered=True, push_m=0.08, **BOX)
+    assert out.event == "cornered", out.message
+    o = out.outputs
+    middle = np.array([(BOX["bounds_min"][i] + BOX["bounds_max"][i]) / 2 for i in range(2)])
+    d = (middle - [0.608, 0.06]) / np.linalg.norm(middle - [0.608, 0.06])
+    rot = quat_to_rot(o["push_approach"][3:])
+    assert rot[:2, 0] == pytest.approx(d, abs=1e-9) and rot[2, 2] == pytest.approx(-1.0)
+    x_off, depth = HOOK_FINGER_M["barrett"]
+    tip = np.array(o["push_approach"][:3]) + rot @ [x_off, 0.0, 0.0] - [0.0, 0.0, depth]
+    assert tip == pytest.approx([0.608, 0.06, 0.827 + PUSH_CLEARANCE_M], abs=1e-9)
+    assert np.subtract(o["push_target"], o["push_approach"][:3]) == pytest.approx([*(0.08 * d), 0.0], abs=1e-9)
+    assert o["push_above"][2] - o["push_approach"][2] == pytest.approx(0.08)
+    assert len(o["approach"]) == 7 and o["preshape"] == "default"
+    assert _detect(cell, _Port(reply), pick="random", **BOX).event == "found"
+    free = dataclasses.replace(ball, centroid=(0.5, 0.0, 0.797),
+                               approaches=tuple((0.5, 0.0, *a[2:]) for a in ball.approaches))
+    assert _detect(cell, _Port(DetectReply(stamp_ns=1, clusters=(free,))), pick="random", push_cornered=True,
+                   **BOX).event == "found"
 
 
 def _finger_corners(rects, approach) -> np.ndarray:

@@ -217,6 +217,23 @@ def test_every_approach_vector_gives_the_way_up_to_over_the_regions_middle():
     assert not np.allclose(o["over_centre"][:2], o["approach"][:2], atol=0.01)  # not over the object
 
 
+def test_vision_strategy_passes_a_cornered_object_on_with_its_push_and_ways_out():
+    """detect_objects' ``cornered`` (``push_cornered``) comes out of approach_vector as it is, with the push
+    and what a plan needs to get the hand out again (``above``, ``over_centre``)."""
+    from services.executor.primitives.strategies import ApproachVector
+
+    cell = InProcessCell("empty")
+    ball = dataclasses.replace(cluster(0.575, 0.072, 0.82), extent=(0.063, 0.061, 0.03))
+    values = {"strategy": "vision", "bounds_min": BOX_MIN, "bounds_max": BOX_MAX, "push_cornered": True}
+    out = run_in(cell, ApproachVector, values, ScriptedPort(DetectReply(stamp_ns=1, clusters=(ball,))))[0].outcome
+    assert out.event == "cornered", out.message
+    for key in ("approach", "above", "over_centre", "push_approach", "push_above", "push_target"):
+        assert key in out.outputs, key
+    off = run_in(cell, ApproachVector, {**values, "push_cornered": False},
+                 ScriptedPort(DetectReply(stamp_ns=1, clusters=(ball,))))[0].outcome
+    assert off.event == "found" and "push_approach" not in off.outputs
+
+
 def test_vision_strategy_with_the_chapters_error_stays_within_its_ranges():
     from services.executor.primitives.strategies import ApproachVector
 

@@ -99,6 +99,13 @@ FOOTPRINT_YAW_STEPS = 24
 #: allows it, m (a finger landing on a tennis ball beside a sponge stopped the hand 3 cm over the sponge,
 #: which the fingers then closed over, 4 times in a run, Dec. 2026).
 OTHERS_GAP_M = 0.005
+#: The hook preshape's pressing finger, per hand kind: where its tip is in the hand frame, (hand x, depth below
+#: the hand frame), m (the Barrett's F3, straight down; the SDH2's thumb, open, leaning back 20 deg;
+#: tests/test_primitive_basic.py's slide).  A push out of a corner presses it on the object's top.
+HOOK_FINGER_M = {"barrett": (-0.043, 0.144), "sdh2": (-0.083, 0.169)}
+#: The pressing fingertip starts this far over the object's top before the slide presses down, m.
+PUSH_CLEARANCE_M = 0.008
+
 #: A footprint's corner points sampled per side, to test it against another's (m-scale shapes; 3: the
 #: corners and the middle of each side).
 RECT_SAMPLES = 3
@@ -192,6 +199,12 @@ def rect_distance(points: np.ndarray, rect) -> np.ndarray:
     return outside + np.minimum(local.max(axis=1), 0.0)
 
 
+def _alone(cluster: ObjectCluster) -> bool:
+    """Whether ``cluster`` looks like one object: its first approach over its footprint's centre (over the top
+    of one of several merged objects it is off it)."""
+    return math.dist(cluster.approaches[0][:2], cluster.centroid[:2]) < ONE_OBJECT_TOL_M
+
+
 def _pose(pos: np.ndarray, rot: np.ndarray) -> tuple[float, ...]:
     return (*(float(v) for v in pos), *(float(v) for v in rot_to_quat(rot)))
 
@@ -242,6 +255,12 @@ class DetectObjectsParams:
     fingertip_m: float | None = param(None, unit="m", lo=0.0, hi=0.5,
                                       doc="fingertips past the hand frame; None: the hand kind's")
     query_timeout_s: float = param(10.0, unit="s", lo=0.1, hi=120.0, doc="wall seconds for the answer")
+    push_cornered: bool = param(False, doc="say `cornered` (a push toward the region's middle, for the slide "
+                                           "primitive) for a compact object alone whose every approach puts an "
+                                           "open finger on a wall (see DetectObjects)")
+    push_m: float = param(0.08, unit="m", lo=0.01, hi=0.3,
+                          doc="how far the push's hand travels toward the region's middle (a ball rolled by a "
+                              "fingertip on its top moves half as far)")
 
     def validate(self) -> None:
         check_bounds(self.bounds_min, self.bounds_max)
@@ -255,13 +274,19 @@ class DetectObjects(_Asking):
     ``carry_waypoints``: ``[above]``, the approach raised by ``above_m``; ``centroid`` (3,), ``extent``
     (3,) m; ``count``: objects seen; ``preshape``: the grasp's PREGRASP_TYPE for this approach, ``default``
     or ``pinch`` (a flat object by a wall, along its length: :meth:`_pinch`)),
-    ``none_left`` (no cluster in the region), ``failure`` (no answer, or an object with no approach).
+    ``none_left`` (no cluster in the region), ``failure`` (no answer, or an object with no approach),
+    and with ``push_cornered`` ``cornered``: the chosen object is compact (not elongated), alone, and every
+    approach puts an open finger past the region's edge (a tennis ball in a corner of the box: 16 grasps of
+    16 came down on the wall's top, Dec. 2026) -- ``found``'s outputs, and ``push_approach`` (hand pose (7,),
+    hand x toward the region's middle, the hook's pressing finger :data:`PUSH_CLEARANCE_M` over the
+    object's top centre), ``push_above`` (it raised by ``above_m``) and ``push_target`` (3,) (the hand
+    ``push_m`` further toward the middle): a slide from there rolls or slides the object out.
     """
 
     name = "detect_objects"
     implementation = "detect_objects_pointcloud"
     Params = DetectObjectsParams
-    events = (*BASE_EVENTS, "found", "none_left")
+    events = (*BASE_EVENTS, "found", "none_left", "cornered")
 
     def __init__(self, params, common, embodiment):
         super().__init__(params, common, embodiment)
@@ -298,13 +323,44 @@ class DetectObjects(_Asking):
             hand[2] += self.params.over_z_m - tips_z
         approach = _pose(hand, rot)
         above = _pose(hand + [0.0, 0.0, self.params.above_m], rot)
-        return Outcome("found", f"{len(objects)} object(s); the {self.params.pick} at "
-                                f"{np.round(chosen.centroid, 3).tolist()}",
-                       measurements={"count": float(len(objects)), "n_points": float(chosen.n_points)},
-                       outputs={"approach": approach, "approach_waypoints": [above],
-                                "carry_waypoints": [above], "centroid": tuple(chosen.centroid),
-                                "extent": tuple(chosen.extent), "top_z": float(chosen.top_z),
-                                "count": len(objects), "preshape": self.preshape})
+        outputs = {"approach": approach, "approach_waypoints": [above], "carry_waypoints": [above],
+                   "centroid": tuple(chosen.centroid), "extent": tuple(chosen.extent),
+                   "top_z": float(chosen.top_z), "count": len(objects), "preshape": self.preshape}
+        where = f"the {self.params.pick} at {np.round(chosen.centroid, 3).tolist()}"
+        measurements = {"count": float(len(objects)), "n_points": float(chosen.n_points)}
+        if self.params.push_cornered and self._cornered(chosen, grasp):
+            return Outcome("cornered", f"{len(objects)} object(s); {where}: no approach keeps the open "
+                                       "fingers off the walls: push it toward the middle",
+                           measurements=measurements, outputs={**outputs, **self._push(chosen)})
+        return Outcome("found", f"{len(objects)} object(s); {where}", measurements=measurements,
+                       outputs=outputs)
+
+    def _cornered(self, cluster: ObjectCluster, grasp: tuple[float, ...]) -> bool:
+        """Whether a push should come before the grasp: the hand kind has a hook finger, ``cluster`` is one
+        compact object (not elongated: a flat one slides no better than the finger slips on it, a sponge
+        moved 1.8 cm for 6.8 of the hand, Dec. 2026) and ``grasp`` puts an open finger past the region's
+        edge by more than :data:`FOOTPRINT_SLACK_M`."""
+        kind = self.embodiment.hand_kind
+        if kind not in HOOK_FINGER_M or kind not in FINGER_FOOTPRINT_M or self.preshape != "default":
+            return False
+        if not _alone(cluster) or footprint_elongation(cluster) >= ELONGATED_RATIO:
+            return False
+        return self._wall_clearance(grasp) + FOOTPRINT_SLACK_M < -1e-12
+
+    def _push(self, cluster: ObjectCluster) -> dict:
+        """The push's outputs (see the class): the hook's finger over ``cluster``'s top centre, the hand's x
+        toward the region's middle."""
+        x_off, depth = HOOK_FINGER_M[self.embodiment.hand_kind]
+        middle = (np.asarray(self.params.bounds_min[:2]) + np.asarray(self.params.bounds_max[:2])) / 2
+        top = np.array([*cluster.approaches[0][:2], cluster.top_z])
+        d = middle - top[:2]
+        d = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-9 else np.array([1.0, 0.0])
+        rot = down_rotation(math.atan2(d[1], d[0]))
+        hand = top - rot @ np.array([x_off, 0.0, 0.0]) + [0.0, 0.0, depth + PUSH_CLEARANCE_M]
+        target = hand + self.params.push_m * np.array([d[0], d[1], 0.0])
+        return {"push_approach": _pose(hand, rot),
+                "push_above": _pose(hand + [0.0, 0.0, self.params.above_m], rot),
+                "push_target": tuple(float(v) for v in target)}
 
     def _choose_graspable(self, objects: list[ObjectCluster], tick: Tick, rng: np.random.Generator,
                           prefer_room: bool = True) -> tuple[ObjectCluster, tuple[float, ...] | None]:
@@ -563,7 +619,7 @@ class DetectObjects(_Asking):
         # over the top of one of several merged objects (off the footprint centre), the footprint is not that
         # object's and its elongation says nothing of it: the draw decides, and varies a retry (a rubber duck
         # merged with the toy hammer was approached the same way 4 times running, Dec. 2026)
-        alone = math.dist(cluster.approaches[0][:2], cluster.centroid[:2]) < ONE_OBJECT_TOL_M
+        alone = _alone(cluster)
         elongated = alone and footprint_elongation(cluster) >= ELONGATED_RATIO
         # no room (a corner): the turn whose open fingers clear the walls most, drawn among the nearly
         # clearest (one fixed turn, F2 on a wall's top, was repeated 7 times in a run, Dec. 2026)

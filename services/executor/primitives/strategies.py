@@ -117,6 +117,9 @@ class ApproachVectorParams:
                                      doc="exploration: a fingertip pad force above this is a contact")
     lead_m: float = param(0.02, unit="m", lo=0.0, hi=0.2,
                           doc="exploration: the approach this far past a sweep's contact, along the sweep")
+    push_cornered: bool = param(False, doc="vision: say `cornered` for an object no approach reaches in a "
+                                           "corner (detect_objects')")
+    push_m: float = param(0.08, unit="m", lo=0.01, hi=0.3, doc="vision: the push's hand travel (detect_objects')")
 
     def validate(self) -> None:
         check_bounds(self.bounds_min, self.bounds_max)
@@ -140,13 +143,15 @@ class ApproachVector(Primitive):
     grasp's PREGRASP_TYPE for the approach: ``default``, or vision's ``pinch``); vision adds
     detect_objects' ``centroid``, ``extent``, ``count``; exploration ``contact_point`` and ``explored_m``),
     ``none_left`` (vision: no cluster; exploration: a whole trajectory without a contact), ``failure``
-    (perception did not answer, or said why not; exploration found no floor).
+    (perception did not answer, or said why not; exploration found no floor), and vision's ``cornered``
+    with ``push_cornered`` (``found``'s outputs and detect_objects' ``push_approach``, ``push_above``,
+    ``push_target``: slide the object out of the corner first).
     """
 
     name = "approach_vector"
     implementation = "approach_vector_strategies"
     Params = ApproachVectorParams
-    events = (*BASE_EVENTS, "found", "none_left")
+    events = (*BASE_EVENTS, "found", "none_left", "cornered")
     perceptual = True
     # vision asks perception; exploration moves the arm and feels with the wrist and the fingertips
     requires = ("perception", "arm_velocity", "wrist_ft", "tactile")
@@ -179,7 +184,7 @@ class ApproachVector(Primitive):
                 "min_points": p.min_points, "clear_first": p.clear_first, "clearance_m": p.clearance_m,
                 "above_m": p.above_m,
                 "over_z_m": 0.0 if p.top_m is None else max(p.top_m, 0.0), "finger_room_m": p.finger_room_m,
-                "finger_room_y_m": p.finger_room_y_m,
+                "finger_room_y_m": p.finger_room_y_m, "push_cornered": p.push_cornered, "push_m": p.push_m,
                 "fingertip_m": self.fingertip, "query_timeout_s": p.query_timeout_s}
 
     # ------------------------------------------------------------ lifecycle
@@ -227,17 +232,19 @@ class ApproachVector(Primitive):
         return self._found(self._hand_over(point, rot), rot, "random point in the region")
 
     def _seen(self, result: Outcome) -> Outcome:
-        """The vision strategy's outcome from detect_objects': ``found`` with the error added."""
-        if result.event != "found":
+        """The vision strategy's outcome from detect_objects': ``found`` (or ``cornered``) with the error
+        added to the approach (not to the push)."""
+        if result.event not in ("found", "cornered"):
             message = result.message if result.message.startswith("detect_objects") else \
                 f"detect_objects: {result.message}"
             return Outcome(result.event, f"approach_vector: vision: {message}",
                            measurements=dict(result.measurements), outputs=dict(result.outputs))
         self.measurements.update(result.measurements)
         approach = result.outputs["approach"]
-        seen = ("centroid", "extent", "top_z", "count", "preshape")
+        seen = ("centroid", "extent", "top_z", "count", "preshape", "push_approach", "push_above", "push_target")
         extra = {k: result.outputs[k] for k in seen if k in result.outputs}
-        return self._found(np.array(approach[:3]), quat_to_rot(approach[3:]), result.message, **extra)
+        found = self._found(np.array(approach[:3]), quat_to_rot(approach[3:]), result.message, **extra)
+        return dataclasses.replace(found, event=result.event)
 
     def _hand_over(self, point: np.ndarray, rot: np.ndarray) -> np.ndarray:
         """The hand position (3,) whose fingertips are ``clearance_m`` above ``point`` (3,)."""
