@@ -381,7 +381,8 @@ def test_a_ball_in_a_corner_is_pushed_out_before_a_grasp(cell):
     x_off, depth = HOOK_FINGER_M["barrett"]
     tip = np.array(o["push_approach"][:3]) + rot @ [x_off, 0.0, 0.0] - [0.0, 0.0, depth]
     assert tip == pytest.approx([0.608, 0.06, 0.827 + PUSH_CLEARANCE_M], abs=1e-9)
-    assert np.subtract(o["push_target"], o["push_approach"][:3]) == pytest.approx([*(0.08 * d), 0.0], abs=1e-9)
+    travel = np.subtract(o["push_target"], o["push_approach"][:3])
+    assert travel == pytest.approx([*(0.08 * d), 0.0], abs=1e-9)
     assert o["push_above"][2] - o["push_approach"][2] == pytest.approx(0.08)
     assert len(o["approach"]) == 7 and o["preshape"] == "default"
     assert _detect(cell, _Port(reply), pick="random", **BOX).event == "found"

@@ -225,7 +225,8 @@ def test_vision_strategy_passes_a_cornered_object_on_with_its_push_and_ways_out(
     cell = InProcessCell("empty")
     ball = dataclasses.replace(cluster(0.575, 0.072, 0.82), extent=(0.063, 0.061, 0.03))
     values = {"strategy": "vision", "bounds_min": BOX_MIN, "bounds_max": BOX_MAX, "push_cornered": True}
-    out = run_in(cell, ApproachVector, values, ScriptedPort(DetectReply(stamp_ns=1, clusters=(ball,))))[0].outcome
+    port = ScriptedPort(DetectReply(stamp_ns=1, clusters=(ball,)))
+    out = run_in(cell, ApproachVector, values, port)[0].outcome
     assert out.event == "cornered", out.message
     for key in ("approach", "above", "over_centre", "push_approach", "push_above", "push_target"):
         assert key in out.outputs, key

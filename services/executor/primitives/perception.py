@@ -99,8 +99,8 @@ FOOTPRINT_YAW_STEPS = 24
 #: allows it, m (a finger landing on a tennis ball beside a sponge stopped the hand 3 cm over the sponge,
 #: which the fingers then closed over, 4 times in a run, Dec. 2026).
 OTHERS_GAP_M = 0.005
-#: The hook preshape's pressing finger, per hand kind: where its tip is in the hand frame, (hand x, depth below
-#: the hand frame), m (the Barrett's F3, straight down; the SDH2's thumb, open, leaning back 20 deg;
+#: The hook preshape's pressing finger, per hand kind: where its tip is in the hand frame, (hand x, depth
+#: below the hand frame), m (the Barrett's F3, straight down; the SDH2's thumb, open, leaning back 20 deg;
 #: tests/test_primitive_basic.py's slide).  A push out of a corner presses it on the object's top.
 HOOK_FINGER_M = {"barrett": (-0.043, 0.144), "sdh2": (-0.083, 0.169)}
 #: The pressing fingertip starts this far over the object's top before the slide presses down, m.
@@ -255,12 +255,12 @@ class DetectObjectsParams:
     fingertip_m: float | None = param(None, unit="m", lo=0.0, hi=0.5,
                                       doc="fingertips past the hand frame; None: the hand kind's")
     query_timeout_s: float = param(10.0, unit="s", lo=0.1, hi=120.0, doc="wall seconds for the answer")
-    push_cornered: bool = param(False, doc="say `cornered` (a push toward the region's middle, for the slide "
-                                           "primitive) for a compact object alone whose every approach puts an "
-                                           "open finger on a wall (see DetectObjects)")
+    push_cornered: bool = param(False, doc="say `cornered` (a push toward the region's middle, for the "
+                                           "slide primitive) for a compact object alone whose every approach "
+                                           "puts an open finger on a wall (see DetectObjects)")
     push_m: float = param(0.08, unit="m", lo=0.01, hi=0.3,
-                          doc="how far the push's hand travels toward the region's middle (a ball rolled by a "
-                              "fingertip on its top moves half as far)")
+                          doc="how far the push's hand travels toward the region's middle (a ball rolled by "
+                              "a fingertip on its top moves half as far)")
 
     def validate(self) -> None:
         check_bounds(self.bounds_min, self.bounds_max)

@@ -119,7 +119,8 @@ class ApproachVectorParams:
                           doc="exploration: the approach this far past a sweep's contact, along the sweep")
     push_cornered: bool = param(False, doc="vision: say `cornered` for an object no approach reaches in a "
                                            "corner (detect_objects')")
-    push_m: float = param(0.08, unit="m", lo=0.01, hi=0.3, doc="vision: the push's hand travel (detect_objects')")
+    push_m: float = param(0.08, unit="m", lo=0.01, hi=0.3,
+                          doc="vision: the push's hand travel (detect_objects')")
 
     def validate(self) -> None:
         check_bounds(self.bounds_min, self.bounds_max)
@@ -241,7 +242,8 @@ class ApproachVector(Primitive):
                            measurements=dict(result.measurements), outputs=dict(result.outputs))
         self.measurements.update(result.measurements)
         approach = result.outputs["approach"]
-        seen = ("centroid", "extent", "top_z", "count", "preshape", "push_approach", "push_above", "push_target")
+        seen = ("centroid", "extent", "top_z", "count", "preshape",
+                "push_approach", "push_above", "push_target")
         extra = {k: result.outputs[k] for k in seen if k in result.outputs}
         found = self._found(np.array(approach[:3]), quat_to_rot(approach[3:]), result.message, **extra)
         return dataclasses.replace(found, event=result.event)
