@@ -37,6 +37,7 @@ from services.executor.primitives.perception import (
     PINCH_MARGIN_M,
     PINCH_SPAN_M,
     PUSH_CLEARANCE_M,
+    open_span_m,
 )
 from services.experiment.box_truth import box_of, objects_in_box
 from services.hand.hands import KINDS
@@ -390,6 +391,25 @@ def test_a_ball_in_a_corner_is_pushed_out_before_a_grasp(cell):
                                approaches=tuple((0.5, 0.0, *a[2:]) for a in ball.approaches))
     assert _detect(cell, _Port(DetectReply(stamp_ns=1, clusters=(free,))), pick="random", push_cornered=True,
                    **BOX).event == "found"
+
+
+def test_an_object_too_long_to_close_along_by_a_wall_is_pushed_off_it(cell):
+    """The toy hammer by the +y wall, its length (12 cm) along it: no room across it, too long for the pinch,
+    and along it longer than the open hand's span (8.2 cm; over the bus 16 grasps of 16 closed on nothing,
+    Dec. 2026).  With ``push_cornered`` the look says ``cornered``, the push toward the middle (away from the
+    wall); in the middle the hammer is taken across, ``found``."""
+    def hammer(y):
+        c = dataclasses.replace(_cluster(0.5, y, 0.785, yaw=math.pi / 2), extent=(0.12, 0.07, 0.024))
+        return DetectReply(stamp_ns=1, clusters=(c,))
+
+    assert open_span_m("barrett") == pytest.approx(0.082)
+    for seed in range(3):
+        out = _detect(cell, _Port(hammer(0.065)), pick="random", seed=seed, push_cornered=True, **BOX)
+        assert out.event == "cornered", out.message
+        d = np.subtract(out.outputs["push_target"], out.outputs["push_approach"][:3])
+        assert d[1] < -0.07 and abs(d[0]) < 0.01  # toward the middle: off the +y wall
+        assert _detect(cell, _Port(hammer(0.0)), pick="random", seed=seed, push_cornered=True,
+                       **BOX).event == "found"
 
 
 def _finger_corners(rects, approach) -> np.ndarray:

@@ -308,13 +308,13 @@ def test_progress_shows_done_successes_and_time_left():
     p.update(restarts=1)
     p.update({"id": "grasp/naive/ball/00", "success": False, "outcome": "not_lifted"})
     lines = out.getvalue().splitlines()
-    assert lines[0].startswith("trial 1/4 grasp/robust/ball/00: stable; 1 stable so far, 0 restarts")
-    assert lines[1].startswith("trial 2/4 grasp/naive/ball/00: not_lifted; 1 stable so far, 1 restarts")
+    assert lines[0].startswith("trial 1/4 grasp/robust/ball/00: stable; 1 successes so far, 0 restarts")
+    assert lines[1].startswith("trial 2/4 grasp/naive/ball/00: not_lifted; 1 successes so far, 1 restarts")
     assert lines[1].endswith(" left") and "?" not in lines[1]
     tty = io.StringIO()
     bar = Progress(4, out=tty, tty=True, width=8)
     bar.update({"id": "x", "success": True, "outcome": "stable"})
-    assert "\r\x1b[K[##......] 1/4 trials, 1 stable, 0 restarts" in tty.getvalue()
+    assert "\r\x1b[K[##......] 1/4 trials, 1 successes, 0 restarts" in tty.getvalue()
     assert eta_text(3725) == "1h02m" and eta_text(65) == "1m05s" and eta_text(math.nan) == "?"
 
 

@@ -210,7 +210,7 @@ def run(args: argparse.Namespace, trials: list[protocol.Trial], out: Path, n_cel
                               session, out, header, args.seed, Progress(len(trials)),
                               max_attempts=args.max_attempts, say=say, records=kept)
             records = harness.run()
-            say(f"{len(records)} trials, {sum(r['success'] for r in records)} stable, "
+            say(f"{len(records)} trials, {sum(r['success'] for r in records)} successes, "
                 f"{harness.restarts} cell restart(s)")
             return 1 if any(r["outcome"] == "error" for r in records) else 0
     except KeyboardInterrupt:

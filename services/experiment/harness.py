@@ -57,7 +57,7 @@ class Progress:
         self.out = out or sys.stdout
         self.tty = self.out.isatty() if tty is None else tty
         self.t0 = time.monotonic()
-        self.done = self.stable = self.restarts = 0
+        self.done = self.successes = self.restarts = 0
 
     def left_s(self) -> float:
         if not self.done:
@@ -68,9 +68,9 @@ class Progress:
         if self.tty:
             filled = int(self.width * self.done / max(self.total, 1))
             bar = "#" * filled + "." * (self.width - filled)
-            return (f"[{bar}] {self.done}/{self.total} trials, {self.stable} stable, "
+            return (f"[{bar}] {self.done}/{self.total} trials, {self.successes} successes, "
                     f"{self.restarts} restarts, {eta_text(self.left_s())} left")
-        return (f"trial {self.done}/{self.total} {last}; {self.stable} stable so far, "
+        return (f"trial {self.done}/{self.total} {last}; {self.successes} successes so far, "
                 f"{self.restarts} restarts, {eta_text(self.left_s())} left")
 
     def update(self, rec: dict[str, Any] | None = None, restarts: int = 0) -> None:
@@ -78,7 +78,7 @@ class Progress:
         last = ""
         if rec is not None:
             self.done += 1
-            self.stable += int(bool(rec["success"]))
+            self.successes += int(bool(rec["success"]))
             last = f"{rec['id']}: {rec['outcome']}"
         if self.tty:
             self.out.write("\r\x1b[K" + self.line())

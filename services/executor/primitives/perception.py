@@ -199,6 +199,13 @@ def rect_distance(points: np.ndarray, rect) -> np.ndarray:
     return outside + np.minimum(local.max(axis=1), 0.0)
 
 
+def open_span_m(kind: str) -> float:
+    """Between the open fingers' inner faces along the hand x, m (:data:`FINGER_FOOTPRINT_M`; the Barrett's
+    F3 to F1/F2: 8.2 cm): an object longer than this along the closing does not go between them."""
+    feet = FINGER_FOOTPRINT_M[kind]
+    return min(r[0] for r in feet if r[0] > 0) - max(r[1] for r in feet if r[1] < 0)
+
+
 def _alone(cluster: ObjectCluster) -> bool:
     """Whether ``cluster`` looks like one object: its first approach over its footprint's centre (over the top
     of one of several merged objects it is off it)."""
@@ -256,8 +263,8 @@ class DetectObjectsParams:
                                       doc="fingertips past the hand frame; None: the hand kind's")
     query_timeout_s: float = param(10.0, unit="s", lo=0.1, hi=120.0, doc="wall seconds for the answer")
     push_cornered: bool = param(False, doc="say `cornered` (a push toward the region's middle, for the "
-                                           "slide primitive) for a compact object alone whose every approach "
-                                           "puts an open finger on a wall (see DetectObjects)")
+                                           "slide primitive) for an object alone that no approach takes by "
+                                           "a wall or in a corner (see DetectObjects)")
     push_m: float = param(0.08, unit="m", lo=0.01, hi=0.3,
                           doc="how far the push's hand travels toward the region's middle (a ball rolled by "
                               "a fingertip on its top moves half as far)")
@@ -275,9 +282,10 @@ class DetectObjects(_Asking):
     (3,) m; ``count``: objects seen; ``preshape``: the grasp's PREGRASP_TYPE for this approach, ``default``
     or ``pinch`` (a flat object by a wall, along its length: :meth:`_pinch`)),
     ``none_left`` (no cluster in the region), ``failure`` (no answer, or an object with no approach),
-    and with ``push_cornered`` ``cornered``: the chosen object is compact (not elongated), alone, and every
-    approach puts an open finger past the region's edge (a tennis ball in a corner of the box: 16 grasps of
-    16 came down on the wall's top, Dec. 2026) -- ``found``'s outputs, and ``push_approach`` (hand pose (7,),
+    and with ``push_cornered`` ``cornered``: the chosen object is alone, and its approach puts an open
+    finger past the region's edge (a tennis ball in a corner of the box: 16 grasps of 16 came down on the
+    wall's top, Dec. 2026) or closes along a length the open hand cannot span (:meth:`_cornered`) --
+    ``found``'s outputs, and ``push_approach`` (hand pose (7,),
     hand x toward the region's middle, the hook's pressing finger :data:`PUSH_CLEARANCE_M` over the
     object's top centre), ``push_above`` (it raised by ``above_m``) and ``push_target`` (3,) (the hand
     ``push_m`` further toward the middle): a slide from there rolls or slides the object out.
@@ -329,23 +337,30 @@ class DetectObjects(_Asking):
         where = f"the {self.params.pick} at {np.round(chosen.centroid, 3).tolist()}"
         measurements = {"count": float(len(objects)), "n_points": float(chosen.n_points)}
         if self.params.push_cornered and self._cornered(chosen, grasp):
-            return Outcome("cornered", f"{len(objects)} object(s); {where}: no approach keeps the open "
-                                       "fingers off the walls: push it toward the middle",
+            return Outcome("cornered", f"{len(objects)} object(s); {where}: no approach takes it by the "
+                                       "walls: push it toward the middle",
                            measurements=measurements, outputs={**outputs, **self._push(chosen)})
         return Outcome("found", f"{len(objects)} object(s); {where}", measurements=measurements,
                        outputs=outputs)
 
     def _cornered(self, cluster: ObjectCluster, grasp: tuple[float, ...]) -> bool:
         """Whether a push should come before the grasp: the hand kind has a hook finger, ``cluster`` is one
-        compact object (not elongated: a flat one slides no better than the finger slips on it, a sponge
-        moved 1.8 cm for 6.8 of the hand, Dec. 2026) and ``grasp`` puts an open finger past the region's
-        edge by more than :data:`FOOTPRINT_SLACK_M`."""
+        object, and ``grasp`` (the default preshape) either puts an open finger past the region's edge by
+        more than :data:`FOOTPRINT_SLACK_M`, or closes along an object longer than the open hand's span
+        (:func:`open_span_m`: a toy hammer by a wall, no room across it and too long for the pinch, was
+        approached along its length 16 times, each closing on nothing, Dec. 2026)."""
         kind = self.embodiment.hand_kind
         if kind not in HOOK_FINGER_M or kind not in FINGER_FOOTPRINT_M or self.preshape != "default":
             return False
-        if not _alone(cluster) or footprint_elongation(cluster) >= ELONGATED_RATIO:
+        if not _alone(cluster):
             return False
-        return self._wall_clearance(grasp) + FOOTPRINT_SLACK_M < -1e-12
+        if self._wall_clearance(grasp) + FOOTPRINT_SLACK_M < -1e-12:
+            return True
+        _, sides, half = footprint_rect(cluster)
+        along = sides[:, int(np.argmax(half))]
+        closing = quat_to_rot(grasp[3:])[:2, 0]
+        too_long = 2.0 * float(np.max(half)) > open_span_m(kind)
+        return too_long and abs(float(closing @ along)) > math.cos(math.pi / 4)
 
     def _push(self, cluster: ObjectCluster) -> dict:
         """The push's outputs (see the class): the hook's finger over ``cluster``'s top centre, the hand's x
