@@ -511,3 +511,45 @@ def test_empty_box_plan_takes_the_objects_out_of_the_box(seed):
                                     f"last events {ended}); still in: {left}")
     if outcome == "success":
         assert left == [], f"seed {seed}: the plan saw none left, but {left} are in the box"
+
+
+#: Where the slow push test lays the toy hammer: along base y, its head's side 1.2 cm from the -x wall (as
+#: over the bus on Dec. 19, where 16 grasps along it closed on nothing), base frame x, y (m) and yaw (rad).
+HAMMER_BY_WALL = (0.397, 0.0, math.pi / 2)
+#: The push moves the hammer off the wall by at least this (m; 6.5 cm in process, Dec. 2026).
+PUSHED_OFF_M = 0.03
+
+
+@pytest.mark.slow  # about 1 min of wall time alone, 3 on two shared cores
+def test_an_object_by_a_wall_is_pushed_off_it_and_then_taken_out():
+    """The plan, perception on the rendered camera: the hammer alone by the wall is ``cornered``, the slide
+    pushes it toward the middle, and the next look's grasp takes it out."""
+    from services.experiment.empty_box import run_empty_box
+
+    seen: list[tuple[str, str]] = []
+    where: dict[str, float] = {}
+
+    def prepare(cell):
+        m, d = cell.world.model, cell.world.data
+        x, y, yaw = HAMMER_BY_WALL
+        for i, ob in enumerate(cell.world.truth().objects):
+            j = m.body_jntadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, ob.name)]
+            adr, dof = m.jnt_qposadr[j], m.jnt_dofadr[j]
+            pose = [x, y, 0.7605, math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)] if "toy_hammer" in ob.name \
+                else [0.3 + 0.1 * i, -0.45, 0.8, 1, 0, 0, 0]  # the others on the table, out of the box
+            d.qpos[adr:adr + 7] = pose
+            d.qvel[dof:dof + 6] = 0.0
+        mujoco.mj_forward(m, d)
+        cell.settle(0.5)
+        where["cell"] = cell
+
+    def on_node(name, res):
+        seen.append((name, res.event))
+        if name == "slide":
+            hammer = next(o for o in where["cell"].world.truth().objects if "toy_hammer" in o.name)
+            where["after_push_x"] = hammer.pose[0]
+
+    r = run_empty_box(1, "vision", max_attempts=4, prepare=prepare, on_node=on_node)
+    assert ("approach_vector", "cornered") in seen, seen
+    assert where["after_push_x"] - HAMMER_BY_WALL[0] >= PUSHED_OFF_M, (where, seen)
+    assert r["removed"] == 1, (r["message"], seen)
