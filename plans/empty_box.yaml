@@ -34,9 +34,10 @@ nodes:
              pick: $inputs.pick, seed: $inputs.seed, above_m: 0.2, top_m: $inputs.over_z,
              floor_z_m: $inputs.floor_z, error: $inputs.error, timeout_s: 300.0, push_cornered: true}
     on: {found: take_out, cornered: to_push, none_left: success, max_visits: failure, default: failure}
-  # vision: a compact object in a corner, where every approach puts an open finger on a wall's top (a tennis
-  # ball: 16 grasps of 16, Dec. 2026): the hook's straight finger on its top rolls or slides it toward the
-  # box's middle, then the hand gets out and looks again.  Three pushes in a run at most, then the grasp
+  # vision: the last object in a corner, where every approach puts an open finger on a wall's top (a tennis
+  # ball: 16 grasps of 16, Dec. 2026), or along a wall with no grasp across it (a toy hammer): the hook's
+  # straight finger on its top rolls or slides it toward the box's middle, then the hand gets out and looks
+  # again.  Three pushes in a run at most, then the grasp
   - id: to_push
     primitive: transport
     max_visits: 3
@@ -47,6 +48,13 @@ nodes:
     # (the slide test's: the hook's other fingers 0.3 closed, 1 cm/s in the 5-9 N band)
     params: {approach: $nodes.look.outputs.push_approach, target_position: $nodes.look.outputs.push_target,
              aperture: 0.3, target_velocity_m_s: 0.01, timeout_s: 40.0}
+    on: {default: lift_off}
+  # off the object before the hand opens: the release backs off at 1 mm/s while the finger still presses,
+  # and the pressed finger's bend (1-1.5 cm) outlasted its 10 s (three times of three over the bus, Dec. 2026)
+  - id: lift_off
+    primitive: explore  # a guarded move straight up, out of the press
+    params: {direction: [0, 0, 1], velocity_m_s: 0.02, max_distance_m: 0.05, force_threshold_n: 50.0,
+             tactile_threshold_n: 50.0}
     on: {default: let_go}
   - id: take_out
     task: pick_and_place

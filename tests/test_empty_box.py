@@ -369,7 +369,8 @@ def test_a_ball_in_a_corner_is_pushed_out_before_a_grasp(cell):
     2026: 16 grasps of 16 brought F3 down on a wall's top).  No approach keeps the open fingers off the walls,
     so with ``push_cornered`` the look says ``cornered``: the hook's finger over the ball's top, the hand's x
     toward the region's middle, and the target ``push_m`` further that way; the grasp's approach is there too.
-    Without ``push_cornered``, and for the same ball in the middle, the look says ``found``."""
+    Without ``push_cornered``, with another object in the box, and for the same ball in the middle, the look
+    says ``found``."""
     ball = dataclasses.replace(_cluster(0.608, 0.06, 0.827, yaw=0.3), extent=(0.063, 0.061, 0.03))
     reply = DetectReply(stamp_ns=1, clusters=(ball,))
     out = _detect(cell, _Port(reply), pick="random", push_cornered=True, push_m=0.08, **BOX)
@@ -387,6 +388,13 @@ def test_a_ball_in_a_corner_is_pushed_out_before_a_grasp(cell):
     assert o["push_above"][2] - o["push_approach"][2] == pytest.approx(0.08)
     assert len(o["approach"]) == 7 and o["preshape"] == "default"
     assert _detect(cell, _Port(reply), pick="random", **BOX).event == "found"
+    # with another object in the box the push could shove into it (over the bus, Dec. 2026): no push then
+    other = _cluster(0.42, -0.05, 0.8)
+    with_other = DetectReply(stamp_ns=1, clusters=(ball, other))
+    outs = [_detect(cell, _Port(with_other, [k]), pick="random", clear_first=0.0, push_cornered=True, **BOX)
+            for k in range(1, 9)]
+    assert all(o.event == "found" for o in outs)
+    assert any(o.outputs["centroid"][:2] == pytest.approx([0.608, 0.06]) for o in outs)  # the ball drawn too
     free = dataclasses.replace(ball, centroid=(0.5, 0.0, 0.797),
                                approaches=tuple((0.5, 0.0, *a[2:]) for a in ball.approaches))
     assert _detect(cell, _Port(DetectReply(stamp_ns=1, clusters=(free,))), pick="random", push_cornered=True,

@@ -282,12 +282,12 @@ class DetectObjects(_Asking):
     (3,) m; ``count``: objects seen; ``preshape``: the grasp's PREGRASP_TYPE for this approach, ``default``
     or ``pinch`` (a flat object by a wall, along its length: :meth:`_pinch`)),
     ``none_left`` (no cluster in the region), ``failure`` (no answer, or an object with no approach),
-    and with ``push_cornered`` ``cornered``: the chosen object is alone, and its approach puts an open
-    finger past the region's edge (a tennis ball in a corner of the box: 16 grasps of 16 came down on the
-    wall's top, Dec. 2026) or closes along a length the open hand cannot span (:meth:`_cornered`) --
-    ``found``'s outputs, and ``push_approach`` (hand pose (7,),
-    hand x toward the region's middle, the hook's pressing finger :data:`PUSH_CLEARANCE_M` over the
-    object's top centre), ``push_above`` (it raised by ``above_m``) and ``push_target`` (3,) (the hand
+    and with ``push_cornered`` ``cornered``: the chosen object is the only one in the region, and its
+    approach puts an open finger past the region's edge (a tennis ball in a corner of the box: 16 grasps of
+    16 came down on the wall's top, Dec. 2026) or closes along a length the open hand cannot span
+    (:meth:`_cornered`) -- ``found``'s outputs, and ``push_approach`` (hand pose (7,), hand x toward the
+    region's middle, the hook's pressing finger :data:`PUSH_CLEARANCE_M` over the object's top centre),
+    ``push_above`` (it raised by ``above_m``) and ``push_target`` (3,) (the hand
     ``push_m`` further toward the middle): a slide from there rolls or slides the object out.
     """
 
@@ -336,7 +336,9 @@ class DetectObjects(_Asking):
                    "top_z": float(chosen.top_z), "count": len(objects), "preshape": self.preshape}
         where = f"the {self.params.pick} at {np.round(chosen.centroid, 3).tolist()}"
         measurements = {"count": float(len(objects)), "n_points": float(chosen.n_points)}
-        if self.params.push_cornered and self._cornered(chosen, grasp):
+        # alone in the box only: with others there the push shoved into them (over the bus, Dec. 2026: three
+        # pushes in a box of 5, the hand stuck at 124 N after the third)
+        if self.params.push_cornered and len(objects) == 1 and self._cornered(chosen, grasp):
             return Outcome("cornered", f"{len(objects)} object(s); {where}: no approach takes it by the "
                                        "walls: push it toward the middle",
                            measurements=measurements, outputs={**outputs, **self._push(chosen)})
