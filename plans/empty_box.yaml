@@ -9,6 +9,8 @@ inputs:
   box_min: {type: position, doc: "lower corner of the box's inside (base frame, m): its floor"}
   box_max: {type: position, doc: "upper corner: the walls' top, and a little over it"}
   place_approach: {type: pose, doc: "hand pose above where the objects go, clear of the box"}
+  park: {type: pose, doc: "hand pose out of the camera's view of the box, where the hand waits while it looks: high
+                          over where the objects go (at place_approach an empty hand met the objects put down)"}
   walls: {type: list, default: [], doc: "the box's walls as transport obstacles ({type: box, center, half_size})"}
   strategy: {type: string, default: vision, doc: "approach vectors (Sec. 3.4.3): vision | random | exploration"}
   pick: {type: string, default: random, doc: "vision: which object first: random | nearest | largest | highest"}
@@ -92,7 +94,7 @@ nodes:
   # by the pose high over the object, where the hand clears the walls
   - id: out_of_view
     primitive: transport
-    params: {target: $inputs.place_approach, waypoints: $nodes.look.outputs.carry_waypoints, obstacles: $inputs.walls,
+    params: {target: $inputs.park, waypoints: $nodes.look.outputs.carry_waypoints, obstacles: $inputs.walls,
              planner_clearance_m: 0.0}  # as the carry's
     on: {success: look, default: climb_out}
   # the way out failed: the planner refused a start it models within a wall's clearance (its fingers open), or

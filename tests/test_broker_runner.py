@@ -268,7 +268,8 @@ def _found(x: float) -> NodeResult:
     )
 
 
-EMPTY_BOX_INPUTS = {"box_min": [0.3, -0.15, 0.75], "box_max": [0.6, 0.15, 0.9], "place_approach": B}
+EMPTY_BOX_INPUTS = {"box_min": [0.3, -0.15, 0.75], "box_max": [0.6, 0.15, 0.9], "place_approach": B,
+                    "park": B}
 
 
 def test_empty_box_repeats_its_pick_and_place_until_none_is_left():

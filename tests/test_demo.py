@@ -58,6 +58,8 @@ def test_box_inputs_look_inside_the_box_and_place_beside_it():
     assert inputs["over_z"] > z + h + box.wall  # fingertips over the walls' top
     place = inputs["place_approach"]
     assert abs(place[1] - y) > iy / 2 + box.wall  # beside the box, clear of its wall
+    park = inputs["park"]  # high over the place, clear of the objects put down there
+    assert park[:2] == place[:2] and park[3:] == place[3:] and park[2] >= place[2] + 0.1
     hand_z = quat_to_rot(place[3:])[:, 2]
     assert hand_z == pytest.approx((0.0, 0.0, -1.0), abs=UNIT_TOL)
     centres = [w["center"] for w in inputs["walls"]]

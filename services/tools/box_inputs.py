@@ -21,6 +21,10 @@ BELOW_FLOOR_M, ABOVE_FLOOR_M = 0.02, 0.3
 OVER_WALLS_M = 0.02
 #: Where the objects go: this far beyond the box's -y wall, the hand at this height (base z), m.
 PLACE_BESIDE_M, PLACE_Z_M = 0.15, 1.0
+#: Where the hand waits while the camera looks: this far over the place approach, m.  At the place
+#: approach itself the fingertips stand 10 cm over the table, where the objects put down pile up: an empty
+#: hand sent there met a soup can's top 6 times running and the run ended (over the bus, Dec. 2026).
+PARK_ABOVE_M = 0.15
 
 
 def box_inputs(seed: int, hand_quat: Sequence[float]) -> dict:
@@ -32,7 +36,8 @@ def box_inputs(seed: int, hand_quat: Sequence[float]) -> dict:
             approach keeps its yaw, pointing down.
 
     Returns:
-        ``box_min``, ``box_max`` (m, base frame), ``place_approach`` (7,), ``walls`` (four transport
+        ``box_min``, ``box_max`` (m, base frame), ``place_approach`` (7,), ``park`` (7,, over it by
+        :data:`PARK_ABOVE_M`), ``walls`` (four transport
         obstacles), ``over_z`` and ``floor_z`` (m) and ``seed``: the inputs of ``plans/empty_box.yaml``.
     """
     box = load_scenario(SCENARIO, seed).box
@@ -44,11 +49,13 @@ def box_inputs(seed: int, hand_quat: Sequence[float]) -> dict:
     floor = z + w
     rot = down_rotation(yaw_of(hand_quat))
     zc = z + (h + w) / 2
+    y_place = y - iy / 2 - w - PLACE_BESIDE_M
     walls = [{"type": "box", "center": [x + sx * (ix / 2 + w / 2), y, zc],
               "half_size": [w / 2, iy / 2 + w, (h + w) / 2]} for sx in (-1, 1)] + \
             [{"type": "box", "center": [x, y + sy * (iy / 2 + w / 2), zc],
               "half_size": [ix / 2 + w, w / 2, (h + w) / 2]} for sy in (-1, 1)]
     return {"box_min": [x - ix / 2 + BOX_INSET_M, y - iy / 2 + BOX_INSET_M, floor - BELOW_FLOOR_M],
             "box_max": [x + ix / 2 - BOX_INSET_M, y + iy / 2 - BOX_INSET_M, floor + ABOVE_FLOOR_M],
-            "place_approach": [x, y - iy / 2 - w - PLACE_BESIDE_M, PLACE_Z_M, *rot_to_quat(rot).tolist()],
+            "place_approach": [x, y_place, PLACE_Z_M, *rot_to_quat(rot).tolist()],
+            "park": [x, y_place, PLACE_Z_M + PARK_ABOVE_M, *rot_to_quat(rot).tolist()],
             "walls": walls, "over_z": z + h + w + OVER_WALLS_M, "floor_z": floor, "seed": seed}
