@@ -355,7 +355,7 @@ def test_empty_box_loops_until_the_perceptual_primitive_reports_none_left(cell):
              for x in (0.40, 0.45, 0.55)]
     fake.script["approach_vector"] = deque([*found, ("none_left", 0.0)])
     inputs = ["--input", "box_min=[0.3,-0.15,0.75]", "--input", "box_max=[0.6,0.15,0.9]",
-              "--input", f"place_approach={json.dumps(B)}"]
+              "--input", f"place_approach={json.dumps(B)}", "--input", f"park={json.dumps(B)}"]
     done = mp(endpoint, "submit", "plans/empty_box.yaml", "--embodiment", "torso/right", *inputs, "--wait")
     assert done.returncode == 0, done.stdout + done.stderr
     plan_id = done.stdout.split()[1]
