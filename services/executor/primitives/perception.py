@@ -371,7 +371,8 @@ class DetectObjects(_Asking):
         middle = (np.asarray(self.params.bounds_min[:2]) + np.asarray(self.params.bounds_max[:2])) / 2
         top = np.array([*cluster.approaches[0][:2], cluster.top_z])
         d = middle - top[:2]
-        d = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-9 else np.array([1.0, 0.0])
+        norm = float(np.linalg.norm(d))
+        d = d / norm if norm > 1e-9 else np.array([1.0, 0.0])
         rot = down_rotation(math.atan2(d[1], d[0]))
         hand = top - rot @ np.array([x_off, 0.0, 0.0]) + [0.0, 0.0, depth + PUSH_CLEARANCE_M]
         target = hand + self.params.push_m * np.array([d[0], d[1], 0.0])

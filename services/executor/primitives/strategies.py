@@ -442,17 +442,19 @@ class _Exploration:
 YAW_DRAWS = 64
 
 
-def _hand_extent(rot: np.ndarray, margin) -> np.ndarray:
-    """(2,) m: the open hand's half extent along base x and y at orientation ``rot`` (3, 3), from its half
-    extent ``margin`` (2,) along hand x and y."""
-    return np.abs(rot[:2, :2]) @ np.asarray(margin, dtype=float)
+def _shrunk(bounds_min, bounds_max, rot: np.ndarray, margin) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi), each (2,) base x, y, m: the region's x, y shrunk by the open hand's half extent in the base
+    frame at orientation ``rot`` (3, 3), from its half extent ``margin`` (2,) along hand x and y; lo > hi on
+    an axis where the hand does not fit."""
+    m = np.abs(rot[:2, :2]) @ np.asarray(margin, dtype=float)
+    return np.asarray(bounds_min[:2], dtype=float) + m, np.asarray(bounds_max[:2], dtype=float) - m
 
 
 def hand_fits(bounds_min, bounds_max, rot: np.ndarray, margin) -> bool:
     """Whether the open hand (half extent ``margin`` (2,) along hand x, y, m) fits in the region's x, y at
     orientation ``rot`` (3, 3)."""
-    room = np.asarray(bounds_max[:2], dtype=float) - np.asarray(bounds_min[:2], dtype=float)
-    return bool((2.0 * _hand_extent(rot, margin) <= room + 1e-12).all())
+    lo, hi = _shrunk(bounds_min, bounds_max, rot, margin)
+    return bool((lo <= hi + 1e-12).all())
 
 
 def hand_region(bounds_min, bounds_max, rot: np.ndarray, margin) -> tuple[np.ndarray, np.ndarray]:
@@ -467,9 +469,7 @@ def hand_region(bounds_min, bounds_max, rot: np.ndarray, margin) -> tuple[np.nda
         (lo, hi), each (2,) base x, y, m: the region shrunk by the hand's half extent in the base frame; an
         axis on which the hand does not fit collapses to the region's middle.
     """
-    m = _hand_extent(rot, margin)
-    lo = np.asarray(bounds_min[:2], dtype=float) + m
-    hi = np.asarray(bounds_max[:2], dtype=float) - m
+    lo, hi = _shrunk(bounds_min, bounds_max, rot, margin)
     mid = (np.asarray(bounds_min[:2], dtype=float) + np.asarray(bounds_max[:2], dtype=float)) / 2
     return np.where(lo <= hi, lo, mid), np.where(lo <= hi, hi, mid)
 
