@@ -13,11 +13,17 @@ import numpy as np
 import pytest
 
 import services.sim  # noqa: F401  (MUJOCO_GL=egl before MuJoCo picks a backend)
+from common.geometry import down_rotation, yaw_of
 from common.scenario import load_scenario
 from services.executor.harness import InProcessCell
 from services.executor.primitive import CommonParams, make_params
 from services.executor.primitives.perception import FINGERTIP_M
-from services.executor.primitives.strategies import FINGER_REACH_M, ApproachVector, ApproachVectorParams
+from services.executor.primitives.strategies import (
+    FINGER_REACH_M,
+    ApproachVector,
+    ApproachVectorParams,
+    hand_region,
+)
 from services.tools.box_inputs import box_inputs
 
 SIDE = "right"
@@ -52,7 +58,7 @@ def _parts_xy(cell: InProcessCell, kind: str) -> np.ndarray:
     return np.array([d.geom_xpos[g][:2] for g in range(m.ngeom) if m.geom_bodyid[g] == body])
 
 
-def _explore(cell: InProcessCell):
+def _explore(cell: InProcessCell) -> tuple:
     inputs = box_inputs(SEED, cell.tick_of(SIDE).arm.ee_pose[3:])
     box = load_scenario("empty_box", SEED).box
     floor = box.pose[2] + box.wall
@@ -60,19 +66,21 @@ def _explore(cell: InProcessCell):
               "top_m": inputs["over_z"], "floor_z_m": floor}
     prim = ApproachVector(make_params(ApproachVectorParams, values), CommonParams(timeout_s=TIMEOUT_S),
                           cell.embodiment(SIDE))
-    return cell.run(SIDE, prim).outcome, inputs
+    return cell.run(SIDE, prim).outcome, inputs, prim
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["tennis_ball", "toy_hammer"])
 def test_exploration_touches_an_object_and_approaches_over_it(kind):
     cell = _cell_with(kind)
-    out, inputs = _explore(cell)
+    out, inputs, prim = _explore(cell)
     assert out.event == "found", out.message
     hand = np.array(out.outputs["approach"])
-    # the hand's xy over the object (the nearest of its parts: a hammer is long); its fingertips at the given
+    # the hand's xy over the object (the nearest of its parts: a hammer is long), or, for an object by a wall,
+    # over the nearest point where the open hand fits (the sweep's region); its fingertips at the given
     # height over the walls
-    parts = _parts_xy(cell, kind)
+    lo, hi = hand_region(inputs["box_min"], inputs["box_max"], down_rotation(yaw_of(hand[3:])), prim.margin)
+    parts = np.clip(_parts_xy(cell, kind), lo, hi)
     off = float(np.min(np.linalg.norm(parts - hand[:2], axis=1)))
     assert off < APPROACH_TOL_M, (hand[:3], parts)
     assert hand[2] == pytest.approx(inputs["over_z"] + FINGERTIP_M["barrett"] + 0.015)
@@ -84,7 +92,7 @@ def test_exploration_touches_an_object_and_approaches_over_it(kind):
 @pytest.mark.slow
 def test_exploration_of_an_empty_box_sweeps_all_of_it_then_none_left():
     cell = _cell_with(None)
-    out, inputs = _explore(cell)
+    out, inputs, _ = _explore(cell)
     assert out.event == "none_left", out.message
     # rows across the box's inside shrunk by the fingertips' reach: their length and the steps between them
     lo, hi = np.array(inputs["box_min"][:2]), np.array(inputs["box_max"][:2])
