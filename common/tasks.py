@@ -24,8 +24,11 @@ outcomes.  A sub-task's outcomes are the events its node emits in the parent.  F
         on: {success: success, default: failure}
 
 Parameter values are literals, plan inputs (``$inputs.NAME``) or results of earlier nodes
-(``$nodes.ID.outputs.KEY`` / ``$nodes.ID.measurements.KEY``), resolved at run time.  ``on`` maps
-each event the node can emit to a node id or an outcome; ``default`` catches the events not listed.
+(``$nodes.ID.outputs.KEY`` / ``$nodes.ID.measurements.KEY``), resolved at run time.  A node's result
+that may not exist yet (a node not on every path to this one, or this node's own from its last visit)
+needs a fallback, a JSON literal after ``|``: ``$nodes.back_off.outputs.start_position | null`` (in a
+YAML flow mapping, a list fallback needs quotes).  ``on`` maps each event the node can emit to a node id
+or an outcome; ``default`` catches the events not listed.
 A primitive's ``preempted`` needs no edge: a cancel ends the whole plan ``preempted``.  A node in a
 loop may bound its visits (``max_visits: 5``): entered a sixth time in one run of its task, it does
 not run and emits ``max_visits`` instead, which needs an edge like any other event.
@@ -68,7 +71,8 @@ MAX_VISITS_EVENT = "max_visits"
 INPUT_TYPES = ("pose", "position", "number", "integer", "boolean", "string", "list", "any")
 REF_RE = re.compile(
     r"^\$(inputs\.(?P<input>[a-z][a-z0-9_]*)"
-    r"|nodes\.(?P<node>[a-z][a-z0-9_]*)\.(?P<part>outputs|measurements)\.(?P<key>[A-Za-z0-9_]+))$"
+    r"|nodes\.(?P<node>[a-z][a-z0-9_]*)\.(?P<part>outputs|measurements)\.(?P<key>[A-Za-z0-9_]+)"
+    r"(\s*\|\s*(?P<fallback>\S.*))?)$"
 )
 
 TASK_SCHEMA: dict[str, Any] = {
@@ -152,7 +156,8 @@ TASK_SCHEMA: dict[str, Any] = {
                     "params": {
                         "type": "object",
                         "description": "literals, $inputs.NAME or "
-                        "$nodes.ID.outputs.KEY / $nodes.ID.measurements.KEY",
+                        "$nodes.ID.outputs.KEY / $nodes.ID.measurements.KEY (with | VALUE: a JSON fallback "
+                        "while that node has no such result)",
                     },
                     "on": {
                         "type": "object",
@@ -310,8 +315,21 @@ class Library:
 
 
 def parse_ref(value: Any) -> re.Match | None:
-    """The match of a ``$inputs...`` / ``$nodes...`` reference, or None for a literal."""
+    """The match of a ``$inputs...`` / ``$nodes...`` reference (its ``fallback`` group: the JSON text after
+    ``|``, or None), or None for a literal."""
     return REF_RE.match(value) if isinstance(value, str) and value.startswith("$") else None
+
+
+def ref_fallback(ref: re.Match) -> Any:
+    """The value of a node reference's fallback (``$nodes... | VALUE``).
+
+    Raises:
+        ValueError: it is not JSON (the message names the text).
+    """
+    try:
+        return json.loads(ref["fallback"])
+    except json.JSONDecodeError as e:
+        raise ValueError(f"fallback {ref['fallback']!r} is not a JSON value ({e.msg})") from None
 
 
 def _finite_numbers(value: Any) -> bool:
@@ -553,8 +571,14 @@ def _check_node(task: Task, node: Node, entries, library: Library, doms, issue) 
             src = ref["node"]
             if src not in ids:
                 issue(node.id, fld, f"{value!r}: no node {src!r}")
+            elif ref["fallback"] is not None:
+                try:
+                    ref_fallback(ref)
+                except ValueError as e:
+                    issue(node.id, fld, f"{value!r}: {e}")
             elif src == node.id or src not in doms.get(node.id, {src}):
-                issue(node.id, fld, f"{value!r}: node {src!r} has not run on every path to {node.id!r}")
+                issue(node.id, fld, f"{value!r}: node {src!r} has not run on every path to {node.id!r}; "
+                      "give a fallback for the runs where it has not (`| VALUE`)")
         elif ref is None and spec is not None:
             why = (
                 check_param_value(spec[name], value)

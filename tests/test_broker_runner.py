@@ -277,6 +277,7 @@ def test_empty_box_repeats_its_pick_and_place_until_none_is_left():
     script = {
         "approach_vector": [_found(0.40), _found(0.45), _found(0.45), _found(0.50), NodeResult("none_left")],
         "grasp": [NodeResult("success"), NodeResult("no_contact")],
+        "explore": [NodeResult("no_contact", outputs={"start_position": [0.45, 0.0, 0.9]})],  # the back-off
     }
     ex = ScriptedExecutor(**script)
     events = []
@@ -295,6 +296,10 @@ def test_empty_box_repeats_its_pick_and_place_until_none_is_left():
     failed = names.index("grasp", names.index("grasp") + 1)
     assert names[failed + 1:failed + 5] == ["release", "explore", "transport", "approach_vector"]
     assert ex.calls[failed + 2][1]["direction"] == [0, 0, 1] and ex.calls[failed + 3][1]["target"] == B
+    # and that look takes the object where the failed grasp was last (the back-off began there); before the
+    # first failure there is none (the reference's fallback)
+    assert [p["avoid_position"] for p in looks] == [None, None, [0.45, 0.0, 0.9], [0.45, 0.0, 0.9],
+                                                    [0.45, 0.0, 0.9]]
     assert [e.name for e in events if e.kind == "outcome"][-1] == "success"
 
 

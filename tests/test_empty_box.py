@@ -26,6 +26,7 @@ from services.executor.harness import InProcessCell
 from services.executor.primitives.perception import (
     ACROSS_SLIDE_M,
     ACROSS_TURN_RAD,
+    AVOID_RADIUS_M,
     CLEAR_FIRST,
     CLOSE_ROOM_SLACK_M,
     CLOSE_SHIFT_GAP_M,
@@ -456,6 +457,31 @@ def test_the_fingers_come_down_beside_the_other_objects_not_on_them(cell):
              for k in range(1, 41)]
     on_sponge = sum(c == pytest.approx(sponge_xy) for c in picks)
     assert 1 <= on_sponge <= 40 * (1 - CLEAR_FIRST), on_sponge
+
+
+def test_the_object_where_the_last_grasp_failed_is_taken_last(cell):
+    """``avoid_position`` (the plan: where the back-off out of the failed grasp began): a still world gives
+    the same grasp the same failure (one object missed 16 looks running with three others in the box, over
+    the bus, Dec. 2026).  Any other object goes first, room or not; the avoided one still when it is the
+    only one."""
+    left, right = _cluster(0.43, 0.0, 0.82), _cluster(0.57, 0.0, 0.82)
+    reply = DetectReply(stamp_ns=1, clusters=(left, right))
+    missed = (0.575, 0.02, 0.98)  # the hand over it, moved 2 cm by the alignment: within AVOID_RADIUS_M
+    for k in range(1, 25):
+        for clear_first in (1.0, 0.0):  # preferring room, and taking the first drawn
+            out = _detect(cell, _Port(reply, [k]), pick="random", clear_first=clear_first,
+                          avoid_position=missed, **BOX).outputs
+            assert out["centroid"][:2] == pytest.approx(left.centroid[:2]), (k, clear_first)
+    def drawn(**values) -> list:
+        return [_detect(cell, _Port(reply, [k]), pick="random", **values, **BOX).outputs["centroid"][:2]
+                for k in range(1, 25)]
+
+    assert any(c == pytest.approx(right.centroid[:2]) for c in drawn())  # without it, both are drawn
+    far = (0.575, 0.02 + AVOID_RADIUS_M, 0.98)
+    assert any(c == pytest.approx(right.centroid[:2]) for c in drawn(avoid_position=far))  # out of its radius
+    alone = _detect(cell, _Port(DetectReply(stamp_ns=1, clusters=(right,))), pick="random",
+                    avoid_position=missed, **BOX)
+    assert alone.event == "found" and alone.outputs["centroid"][:2] == pytest.approx(right.centroid[:2])
 
 
 def test_the_fingertips_stay_over_the_walls(cell):

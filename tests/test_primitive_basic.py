@@ -140,6 +140,8 @@ def test_explore_finds_the_table_with_the_wrist(side):
     z = out.outputs["contact_pose"][2]
     assert z < approach[2] - 0.005  # it went down ...
     assert TABLE_Z_M < z < TABLE_Z_M + 0.15 + FINGER_REACH_TOL_M  # ... to the table (straight fingers below)
+    # from where it began, at the approach (a plan's back-off out of a failed grasp: where the grasp was)
+    assert np.linalg.norm(np.subtract(out.outputs["start_position"], approach[:3])) < 0.01
     cell.settle(0.1)
     assert np.linalg.norm(cell.tick_of(side).arm.qd) < STOPPED_QD  # terminate stopped the arm
 

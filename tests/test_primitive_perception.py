@@ -235,6 +235,19 @@ def test_vision_strategy_passes_a_cornered_object_on_with_its_push_and_ways_out(
     assert off.event == "found" and "push_approach" not in off.outputs
 
 
+def test_vision_strategy_passes_the_place_to_avoid_on():
+    from services.executor.primitives.strategies import ApproachVector
+
+    cell = InProcessCell("empty")
+    left, right = cluster(0.43, 0.0, 0.82), cluster(0.57, 0.0, 0.82)
+    for seed in range(6):
+        values = {"strategy": "vision", "bounds_min": BOX_MIN, "bounds_max": BOX_MAX, "seed": seed,
+                  "avoid_position": [0.43, 0.01, 0.95]}
+        port = ScriptedPort(DetectReply(stamp_ns=1, clusters=(left, right)))
+        out = run_in(cell, ApproachVector, values, port)[0].outcome
+        assert out.event == "found" and out.outputs["centroid"] == pytest.approx(right.centroid), seed
+
+
 def test_vision_strategy_with_the_chapters_error_stays_within_its_ranges():
     from services.executor.primitives.strategies import ApproachVector
 

@@ -191,6 +191,27 @@ def test_a_result_is_used_only_where_its_node_has_run_on_every_path(vocabs):
     assert problems(doc, vocabs) == []
 
 
+def test_a_result_that_may_not_exist_yet_needs_a_json_fallback(vocabs):
+    doc = base_doc()
+    doc["nodes"].insert(
+        1,
+        {"id": "look", "primitive": "explore", "params": {}, "on": {"contact": "take", "default": "failure"}},
+    )
+    doc["nodes"][0]["on"] = {"success": "take", "collision": "look", "default": "failure"}
+    # look has not run on every path to take, nor take before its own first visit: with a fallback, both do
+    doc["nodes"][2]["params"] = {"approach": f"$nodes.look.outputs.contact_pose | {json.dumps(POSE)}"}
+    doc["nodes"][2]["on"] = {"success": "success", "failure": "go", "default": "failure"}
+    doc["nodes"][1]["params"] = {"max_distance_m": "$nodes.look.measurements.distance_m | 0.1"}
+    assert problems(doc, vocabs) == []
+    doc["nodes"][1]["params"] = {"max_distance_m": "$nodes.look.measurements.distance_m | 10 cm"}
+    found = problems(doc, vocabs)
+    assert len(found) == 1 and "node look:params.max_distance_m: '$nodes.look.measurements.distance_m | " \
+        "10 cm': fallback '10 cm' is not a JSON value" in found[0], found
+    doc["nodes"][1]["params"] = {"max_distance_m": "$nodes.look.measurements.distance_m"}
+    found = problems(doc, vocabs)
+    assert any("node 'look' has not run on every path to 'look'; give a fallback" in f for f in found), found
+
+
 def test_dominators_of_a_diamond():
     doc = {
         "task": "d",

@@ -8,7 +8,8 @@ the state between steps (:meth:`PlanRun.state` is JSON) and resume a plan from i
 
 References resolve at the moment a node starts: ``$inputs.NAME`` from the frame's inputs (or the
 declared default), ``$nodes.ID.outputs.KEY`` / ``.measurements.KEY`` from the latest run of node
-``ID`` in the same frame (in a cycle, the latest pass).
+``ID`` in the same frame (in a cycle, the latest pass), or the reference's fallback (``| VALUE``) while
+there is none.
 
 Roles: each frame binds its task's roles to the plan's (``common.tasks.sub_roles``); a primitive node
 runs on the plan role its own role maps to, passed to :meth:`Executor.run`.
@@ -21,7 +22,16 @@ import dataclasses
 from collections.abc import Callable, Mapping
 from typing import Any, Protocol
 
-from common.tasks import DEFAULT_EVENT, DEFAULT_ROLE, MAX_VISITS_EVENT, Library, Task, parse_ref, sub_roles
+from common.tasks import (
+    DEFAULT_EVENT,
+    DEFAULT_ROLE,
+    MAX_VISITS_EVENT,
+    Library,
+    Task,
+    parse_ref,
+    ref_fallback,
+    sub_roles,
+)
 
 #: Node visits after which a plan is stopped as a runaway loop.
 MAX_STEPS = 10_000
@@ -164,13 +174,16 @@ class PlanRun:
             else:
                 result = frame["results"].get(ref["node"])
                 part = (result or {}).get(ref["part"], {})
-                if result is None or ref["key"] not in part:
+                if (result is None or ref["key"] not in part) and ref["fallback"] is not None:
+                    out[name] = ref_fallback(ref)
+                elif result is None or ref["key"] not in part:
                     raise PlanError(
                         f"{task.name}: node {frame['node']!r}: {name} = {value}: node "
                         f"{ref['node']!r} has no {ref['part']} {ref['key']!r}"
                         + ("" if result is None else f" (it has {sorted(part)})")
                     )
-                out[name] = part[ref["key"]]
+                else:
+                    out[name] = part[ref["key"]]
         return out
 
     # -------------------------------------------------------------- walking

@@ -211,8 +211,9 @@ class Explore(ServoPrimitive):
     Events: ``contact`` (outputs ``contact_pose``: the hand pose at detection, base frame;
     ``sensor``: ``"wrist"`` or ``"tactile:<finger>"``; ``contact_point``: the pad's contact
     centroid in the base frame for a tactile contact, else the hand position), ``no_contact``
-    after MAX_DISTANCE.  Starts from where the hand is, or from the common ``approach`` pose,
-    which it moves to itself.  The arm is stopped by ``terminate``.
+    after MAX_DISTANCE (outputs ``end_pose``).  Both also output ``start_position`` (3,): where the move
+    began (a plan's back-off out of a failed grasp: where that grasp was).  Starts from where the hand is,
+    or from the common ``approach`` pose, which it moves to itself.  The arm is stopped by ``terminate``.
     """
 
     name = "explore"
@@ -242,7 +243,7 @@ class Explore(ServoPrimitive):
         if travelled >= self.params.max_distance_m:
             return Outcome("no_contact", f"no contact within {self.params.max_distance_m} m",
                            measurements={"distance_m": travelled, "force_norm_n": Measure.FORCE_NORM(tick)},
-                           outputs={"end_pose": tuple(tick.arm.ee_pose)})
+                           outputs={"end_pose": tuple(tick.arm.ee_pose), "start_position": self._start()})
         return self._move()
 
     def _triggered(self, tick: Tick) -> tuple[str, Condition | None]:
@@ -262,7 +263,10 @@ class Explore(ServoPrimitive):
         return Outcome("contact", f"{sensor}: {cond}",
                        measurements={**cond.values(tick), "distance_m": travelled},
                        outputs={"contact_pose": tuple(tick.arm.ee_pose), "sensor": sensor,
-                                "contact_point": tuple(point.tolist())})
+                                "contact_point": tuple(point.tolist()), "start_position": self._start()})
+
+    def _start(self) -> tuple[float, ...]:
+        return tuple(float(v) for v in self.origin)
 
 
 # ------------------------------------------------------------------ place

@@ -106,6 +106,10 @@ HOOK_FINGER_M = {"barrett": (-0.043, 0.144), "sdh2": (-0.083, 0.169)}
 #: The pressing fingertip starts this far over the object's top before the slide presses down, m.
 PUSH_CLEARANCE_M = 0.008
 
+#: How near (x, y, m) to ``avoid_position`` an object is taken last: a grasp's alignment moves the hand up
+#: to 3 cm (three 1 cm corrections in the box plan) from the approach.
+AVOID_RADIUS_M = 0.04
+
 #: A footprint's corner points sampled per side, to test it against another's (m-scale shapes; 3: the
 #: corners and the middle of each side).
 RECT_SAMPLES = 3
@@ -268,6 +272,12 @@ class DetectObjectsParams:
     push_m: float = param(0.08, unit="m", lo=0.01, hi=0.3,
                           doc="how far the push's hand travels toward the region's middle (a ball rolled by "
                               "a fingertip on its top moves half as far)")
+    avoid_position: tuple[float, ...] | None = param(
+        None, unit="m", length=3, lo=-5.0, hi=5.0,
+        doc="a random pick takes an object this near (`avoid_radius_m`, in x, y) last: where the last grasp "
+            "failed (a plan's back-off's start_position); None: none")
+    avoid_radius_m: float = param(AVOID_RADIUS_M, unit="m", lo=0.0, hi=0.5,
+                                  doc="see avoid_position (the grasp's alignment moves the hand up to 3 cm)")
 
     def validate(self) -> None:
         check_bounds(self.bounds_min, self.bounds_max)
@@ -394,7 +404,7 @@ class DetectObjects(_Asking):
             self.others = [c for c in objects if c is not chosen]
             return chosen, (self._best_approach(chosen, tick, rng) if chosen.approaches else None)
         first = None
-        order = rng.permutation(len(objects))
+        order = self._avoided_last(objects, rng.permutation(len(objects)))
         if not prefer_room:
             order = order[:1]  # this look takes the first drawn, room or not
         for i in order:
@@ -407,6 +417,25 @@ class DetectObjects(_Asking):
                 return chosen, grasp
         chosen, grasp, self.others, self.preshape = first
         return chosen, grasp
+
+    def _avoided_last(self, objects: list[ObjectCluster], order: np.ndarray) -> list[int]:
+        """``order`` (indices into ``objects``) with those near ``avoid_position`` (any of their approach
+        points or their centroid within ``avoid_radius_m`` in x, y) moved to its end: a still world gives a
+        failed grasp the same again (over the bus, Dec. 2026: one object
+        approached and missed 16 looks running, while three others stayed in the box)."""
+        p = self.params
+        if p.avoid_position is None:
+            return [int(i) for i in order]
+        spot = np.asarray(p.avoid_position[:2], dtype=float)
+
+        def near(c: ObjectCluster) -> bool:
+            points = [c.centroid[:2], *(a[:2] for a in c.approaches)]
+            return min(float(np.linalg.norm(np.asarray(q, dtype=float) - spot)) for q in points) \
+                < p.avoid_radius_m
+
+        flags = [near(objects[int(i)]) for i in order]
+        return [int(i) for i, f in zip(order, flags, strict=True) if not f] + \
+            [int(i) for i, f in zip(order, flags, strict=True) if f]
 
     def _choose(self, objects: list[ObjectCluster], rng: np.random.Generator) -> ObjectCluster:
         """The object of the ``pick`` strategy (``rng`` draws a random pick)."""

@@ -51,6 +51,7 @@ from services.executor.primitive import (
 from services.executor.primitives import approach_error
 from services.executor.primitives.basic import BASE_EVENTS, Explore, ExploreParams
 from services.executor.primitives.perception import (
+    AVOID_RADIUS_M,
     CLEAR_FIRST,
     FINGERTIP_M,
     PICKS,
@@ -121,6 +122,11 @@ class ApproachVectorParams:
                                            "corner (detect_objects')")
     push_m: float = param(0.08, unit="m", lo=0.01, hi=0.3,
                           doc="vision: the push's hand travel (detect_objects')")
+    avoid_position: tuple[float, ...] | None = param(
+        None, unit="m", length=3, lo=-5.0, hi=5.0,
+        doc="vision: an object this near (avoid_radius_m) is taken last: where the last grasp failed "
+            "(detect_objects')")
+    avoid_radius_m: float = param(AVOID_RADIUS_M, unit="m", lo=0.0, hi=0.5, doc="vision: see avoid_position")
 
     def validate(self) -> None:
         check_bounds(self.bounds_min, self.bounds_max)
@@ -186,6 +192,7 @@ class ApproachVector(Primitive):
                 "above_m": p.above_m,
                 "over_z_m": 0.0 if p.top_m is None else max(p.top_m, 0.0), "finger_room_m": p.finger_room_m,
                 "finger_room_y_m": p.finger_room_y_m, "push_cornered": p.push_cornered, "push_m": p.push_m,
+                "avoid_position": p.avoid_position, "avoid_radius_m": p.avoid_radius_m,
                 "fingertip_m": self.fingertip, "query_timeout_s": p.query_timeout_s}
 
     # ------------------------------------------------------------ lifecycle
