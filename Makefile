@@ -21,8 +21,11 @@ $(STAMP): pyproject.toml requirements.lock deploy/system-packages.txt
 test: setup
 	$(VENV)/bin/pytest -q -m "not slow"
 
+# Two workers, a file each at a time (a file's module fixtures run once): the suites over the bus wait on
+# its lockstep more than they compute, so two share the two cores (SLOW_WORKERS=0 runs them one by one)
+SLOW_WORKERS ?= 2
 test-slow: setup
-	$(VENV)/bin/pytest -q -m "slow and not unstable"
+	$(VENV)/bin/pytest -q -m "slow and not unstable" $(if $(filter 0,$(SLOW_WORKERS)),,-n $(SLOW_WORKERS) --dist loadfile)
 
 # Known-unstable tests (each says why): run them by hand while their cause is found.
 test-unstable: setup
