@@ -32,12 +32,14 @@ nodes:
     primitive: approach_vector
     max_visits: $inputs.max_attempts
     # the waypoint 20 cm over the approach keeps the fingertips above the walls on the way in and out; the
-    # object where the last grasp failed (where the back-off out of it began) is taken last: a still world
-    # fails the same grasp the same way (one object missed 16 looks running, three others left, Dec. 2026)
+    # objects where the last grasps failed (where the back-offs out of them began; the look remembers three)
+    # are taken last: a still world fails the same grasp the same way (one object missed 16 looks running,
+    # three others left, Dec. 2026)
     params: {strategy: $inputs.strategy, bounds_min: $inputs.box_min, bounds_max: $inputs.box_max,
              pick: $inputs.pick, seed: $inputs.seed, above_m: 0.2, top_m: $inputs.over_z,
              floor_z_m: $inputs.floor_z, error: $inputs.error, timeout_s: 300.0, push_cornered: true,
-             avoid_position: $nodes.back_off.outputs.start_position | null}
+             avoid_position: $nodes.back_off.outputs.start_position | null,
+             avoid_earlier: "$nodes.look.outputs.avoided | []"}
     on: {found: take_out, cornered: to_push, none_left: success, max_visits: failure, default: failure}
   # vision: the last object in a corner, where every approach puts an open finger on a wall's top (a tennis
   # ball: 16 grasps of 16, Dec. 2026), or along a wall with no grasp across it (a toy hammer): the hook's

@@ -257,14 +257,14 @@ def test_each_node_runs_on_its_role_and_a_sub_task_runs_on_its_nodes_role():
     )
 
 
-def _found(x: float) -> NodeResult:
+def _found(x: float, **more) -> NodeResult:
     approach = [x, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0]
     above = [x, 0.0, 1.08, 0.0, 1.0, 0.0, 0.0]
     return NodeResult(
         "found",
         outputs={"approach": approach, "approach_waypoints": [above], "carry_waypoints": [above],
                  "above": above, "over_centre": [0.45, 0.0, 1.08, 0.0, 1.0, 0.0, 0.0], "count": 1,
-                 "preshape": "default"},
+                 "preshape": "default", **more},
     )
 
 
@@ -275,7 +275,8 @@ EMPTY_BOX_INPUTS = {"box_min": [0.3, -0.15, 0.75], "box_max": [0.6, 0.15, 0.9], 
 def test_empty_box_repeats_its_pick_and_place_until_none_is_left():
     """The library's empty_box with a scripted perceptual primitive: three objects, one pick failing once."""
     script = {
-        "approach_vector": [_found(0.40), _found(0.45), _found(0.45), _found(0.50), NodeResult("none_left")],
+        "approach_vector": [_found(0.40), _found(0.45), _found(0.45, avoided=[[0.45, 0.0, 0.9]]),
+                            _found(0.50), NodeResult("none_left")],
         "grasp": [NodeResult("success"), NodeResult("no_contact")],
         "explore": [NodeResult("no_contact", outputs={"start_position": [0.45, 0.0, 0.9]})],  # the back-off
     }
@@ -300,6 +301,8 @@ def test_empty_box_repeats_its_pick_and_place_until_none_is_left():
     # first failure there is none (the reference's fallback)
     assert [p["avoid_position"] for p in looks] == [None, None, [0.45, 0.0, 0.9], [0.45, 0.0, 0.9],
                                                     [0.45, 0.0, 0.9]]
+    # and the places the last look remembers (its `avoided`; none before a look has said any)
+    assert [p["avoid_earlier"] for p in looks] == [[], [], [], [[0.45, 0.0, 0.9]], []]
     assert [e.name for e in events if e.kind == "outcome"][-1] == "success"
 
 

@@ -23,6 +23,7 @@ from common.messages import DetectReply, ObjectCluster
 from services.broker.runner import NodeResult, PlanRun
 from services.executor import vocabulary
 from services.executor.harness import InProcessCell
+from services.executor.primitive import ParamError
 from services.executor.primitives.perception import (
     ACROSS_SLIDE_M,
     ACROSS_TURN_RAD,
@@ -482,6 +483,23 @@ def test_the_object_where_the_last_grasp_failed_is_taken_last(cell):
     alone = _detect(cell, _Port(DetectReply(stamp_ns=1, clusters=(right,))), pick="random",
                     avoid_position=missed, **BOX)
     assert alone.event == "found" and alone.outputs["centroid"][:2] == pytest.approx(right.centroid[:2])
+    # the look passes the places on (its `avoided`, the next look's avoid_earlier): the latest AVOID_MEMORY,
+    # a place near a later one counted once
+    out = _detect(cell, _Port(reply), pick="random", avoid_position=missed, avoid_earlier=[far],
+                  **BOX).outputs
+    assert out["centroid"][:2] == pytest.approx(left.centroid[:2])
+    assert out["avoided"] == [pytest.approx(far), pytest.approx(missed)]
+    again = (missed[0] + 0.01, *missed[1:])
+    spots = [(0.4, 0.05 * k, 0.9) for k in range(-2, 2)]
+    out = _detect(cell, _Port(reply), pick="random", avoid_position=again,
+                  avoid_earlier=[missed, *spots], **BOX).outputs
+    assert out["avoided"] == [pytest.approx(q) for q in (*spots[-2:], again)]
+    once = _detect(cell, _Port(reply), pick="random", avoid_position=again, avoid_earlier=[missed], **BOX)
+    assert once.outputs["avoided"] == [pytest.approx(again)]
+    earlier = _detect(cell, _Port(reply), pick="random", avoid_earlier=[missed], **BOX).outputs
+    assert earlier["centroid"][:2] == pytest.approx(left.centroid[:2])  # an earlier place alone counts too
+    with pytest.raises(ParamError, match=r"avoid_earlier\[1\] = \[0.4, nan, 0.9\]: expected a position"):
+        _detect(cell, _Port(reply), avoid_earlier=[missed, [0.4, float("nan"), 0.9]], **BOX)
 
 
 def test_the_fingertips_stay_over_the_walls(cell):

@@ -17,6 +17,7 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 
@@ -109,6 +110,9 @@ PUSH_CLEARANCE_M = 0.008
 #: How near (x, y, m) to ``avoid_position`` an object is taken last: a grasp's alignment moves the hand up
 #: to 3 cm (three 1 cm corrections in the box plan) from the approach.
 AVOID_RADIUS_M = 0.04
+#: Places of failed grasps a look remembers (its ``avoided`` output, the next look's ``avoid_earlier``): with
+#: the last one only, two objects that both fail took turns (in process, seed 925757154, Dec. 2026).
+AVOID_MEMORY = 3
 
 #: A footprint's corner points sampled per side, to test it against another's (m-scale shapes; 3: the
 #: corners and the middle of each side).
@@ -276,11 +280,22 @@ class DetectObjectsParams:
         None, unit="m", length=3, lo=-5.0, hi=5.0,
         doc="a random pick takes an object this near (`avoid_radius_m`, in x, y) last: where the last grasp "
             "failed (a plan's back-off's start_position); None: none")
+    avoid_earlier: tuple[Any, ...] = param(
+        (), unit="m", doc="more places (3,) taken last, as avoid_position: the last look's `avoided` output")
     avoid_radius_m: float = param(AVOID_RADIUS_M, unit="m", lo=0.0, hi=0.5,
                                   doc="see avoid_position (the grasp's alignment moves the hand up to 3 cm)")
 
     def validate(self) -> None:
         check_bounds(self.bounds_min, self.bounds_max)
+        check_places(self.avoid_earlier, "avoid_earlier")
+
+
+def check_places(places, name: str) -> None:
+    """ParamError naming the item of ``places`` that is not 3 finite numbers."""
+    for i, q in enumerate(places):
+        if not (isinstance(q, (list, tuple)) and len(q) == 3 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in q)):
+            raise ParamError(f"{name}[{i}] = {q!r}: expected a position (3 finite numbers, m)")
 
 
 class DetectObjects(_Asking):
@@ -343,7 +358,8 @@ class DetectObjects(_Asking):
         above = _pose(hand + [0.0, 0.0, self.params.above_m], rot)
         outputs = {"approach": approach, "approach_waypoints": [above], "carry_waypoints": [above],
                    "centroid": tuple(chosen.centroid), "extent": tuple(chosen.extent),
-                   "top_z": float(chosen.top_z), "count": len(objects), "preshape": self.preshape}
+                   "top_z": float(chosen.top_z), "count": len(objects), "preshape": self.preshape,
+                   "avoided": self.avoided()}
         where = f"the {self.params.pick} at {np.round(chosen.centroid, 3).tolist()}"
         measurements = {"count": float(len(objects)), "n_points": float(chosen.n_points)}
         # alone in the box only: with others there the push shoved into them (over the bus, Dec. 2026: three
@@ -418,20 +434,32 @@ class DetectObjects(_Asking):
         chosen, grasp, self.others, self.preshape = first
         return chosen, grasp
 
+    def avoided(self) -> list[tuple[float, ...]]:
+        """The places taken last: ``avoid_earlier`` then ``avoid_position``, the :data:`AVOID_MEMORY` latest,
+        a place within half ``avoid_radius_m`` of a later one dropped (the ``avoided`` output)."""
+        p = self.params
+        places = [tuple(float(v) for v in q) for q in p.avoid_earlier]
+        if p.avoid_position is not None:
+            places.append(tuple(float(v) for v in p.avoid_position))
+        kept: list[tuple[float, ...]] = []
+        for q in reversed(places):
+            if all(math.dist(q[:2], k[:2]) >= p.avoid_radius_m / 2 for k in kept):
+                kept.append(q)
+        return kept[:AVOID_MEMORY][::-1]
+
     def _avoided_last(self, objects: list[ObjectCluster], order: np.ndarray) -> list[int]:
         """``order`` (indices into ``objects``) with those near ``avoid_position`` (any of their approach
         points or their centroid within ``avoid_radius_m`` in x, y) moved to its end: a still world gives a
         failed grasp the same again (over the bus, Dec. 2026: one object
         approached and missed 16 looks running, while three others stayed in the box)."""
-        p = self.params
-        if p.avoid_position is None:
+        spots = [np.asarray(q[:2], dtype=float) for q in self.avoided()]
+        if not spots:
             return [int(i) for i in order]
-        spot = np.asarray(p.avoid_position[:2], dtype=float)
 
         def near(c: ObjectCluster) -> bool:
-            points = [c.centroid[:2], *(a[:2] for a in c.approaches)]
-            return min(float(np.linalg.norm(np.asarray(q, dtype=float) - spot)) for q in points) \
-                < p.avoid_radius_m
+            points = [np.asarray(q[:2], dtype=float) for q in (c.centroid, *c.approaches)]
+            gap = min(float(np.linalg.norm(q - s)) for q in points for s in spots)
+            return gap < self.params.avoid_radius_m
 
         flags = [near(objects[int(i)]) for i in order]
         return [int(i) for i, f in zip(order, flags, strict=True) if not f] + \

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 
@@ -62,6 +63,7 @@ from services.executor.primitives.perception import (
     _bounds_doc,
     _pose,
     check_bounds,
+    check_places,
     kind_default,
 )
 
@@ -126,10 +128,13 @@ class ApproachVectorParams:
         None, unit="m", length=3, lo=-5.0, hi=5.0,
         doc="vision: an object this near (avoid_radius_m) is taken last: where the last grasp failed "
             "(detect_objects')")
+    avoid_earlier: tuple[Any, ...] = param(
+        (), unit="m", doc="vision: more places (3,) taken last: the last look's `avoided` (detect_objects')")
     avoid_radius_m: float = param(AVOID_RADIUS_M, unit="m", lo=0.0, hi=0.5, doc="vision: see avoid_position")
 
     def validate(self) -> None:
         check_bounds(self.bounds_min, self.bounds_max)
+        check_places(self.avoid_earlier, "avoid_earlier")
         if self.strategy != "vision" and self.top_m is not None and self.top_m < self.bounds_min[2]:
             raise ParamError(f"approach_vector: top_m = {self.top_m} m: below the region's bottom "
                              f"(bounds_min z {self.bounds_min[2]} m), where the {self.strategy} approaches "
@@ -192,7 +197,8 @@ class ApproachVector(Primitive):
                 "above_m": p.above_m,
                 "over_z_m": 0.0 if p.top_m is None else max(p.top_m, 0.0), "finger_room_m": p.finger_room_m,
                 "finger_room_y_m": p.finger_room_y_m, "push_cornered": p.push_cornered, "push_m": p.push_m,
-                "avoid_position": p.avoid_position, "avoid_radius_m": p.avoid_radius_m,
+                "avoid_position": p.avoid_position, "avoid_earlier": p.avoid_earlier,
+                "avoid_radius_m": p.avoid_radius_m,
                 "fingertip_m": self.fingertip, "query_timeout_s": p.query_timeout_s}
 
     # ------------------------------------------------------------ lifecycle
@@ -249,7 +255,7 @@ class ApproachVector(Primitive):
                            measurements=dict(result.measurements), outputs=dict(result.outputs))
         self.measurements.update(result.measurements)
         approach = result.outputs["approach"]
-        seen = ("centroid", "extent", "top_z", "count", "preshape",
+        seen = ("centroid", "extent", "top_z", "count", "preshape", "avoided",
                 "push_approach", "push_above", "push_target")
         extra = {k: result.outputs[k] for k in seen if k in result.outputs}
         found = self._found(np.array(approach[:3]), quat_to_rot(approach[3:]), result.message, **extra)
