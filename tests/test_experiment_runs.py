@@ -16,6 +16,7 @@ import sys
 import pytest
 
 from services.experiment import protocol, results
+from tests.test_experiment_empty_box import assert_attempts_judged
 from tests.zenoh_helpers import ROOT
 
 pytestmark = pytest.mark.slow
@@ -67,9 +68,9 @@ def test_the_vision_strategy_empties_the_box_with_the_supervisor_counting_attemp
     trial = protocol.trials("empty_box", 1, 0, conditions=("vision",))[0]
     assert (r["id"], r["seed"]) == (trial.id, trial.scenario_seed)
     m = r["metrics"]
-    assert m["objects"] == 5 and m["attempts"] == len(m["per_attempt"]) >= m["removed"]
-    # the supervisor's count: one object out per successful attempt, none left when emptied
-    assert sum(removed for _, removed in m["per_attempt"]) == m["removed"]
+    assert m["objects"] == 5 and m["attempts"] == len(m["per_attempt"])
+    # the supervisor's count (an attempt may take two objects out), none left when emptied
+    assert_attempts_judged(m["per_attempt"], 5, m["left"], m["removed"])
     assert (r["outcome"] == "emptied") == (m["removed"] == 5) == (m["left"] == [])
     assert any(s["primitive"] == "approach_vector" for s in r["steps"])
     assert "## Table 3.6" in got["report"] and "| vision | 1 |" in got["report"]
