@@ -448,10 +448,10 @@ class DetectObjects(_Asking):
         return kept[:AVOID_MEMORY][::-1]
 
     def _avoided_last(self, objects: list[ObjectCluster], order: np.ndarray) -> list[int]:
-        """``order`` (indices into ``objects``) with those near ``avoid_position`` (any of their approach
-        points or their centroid within ``avoid_radius_m`` in x, y) moved to its end: a still world gives a
-        failed grasp the same again (over the bus, Dec. 2026: one object
-        approached and missed 16 looks running, while three others stayed in the box)."""
+        """``order`` (indices into ``objects``) with those near a place of :meth:`avoided` (any of their
+        approach points or their centroid within ``avoid_radius_m`` in x, y) moved to its end: a still world
+        fails the same grasp the same way (over the bus, Dec. 2026: one object approached and missed 16 looks
+        running, while three others stayed in the box)."""
         spots = [np.asarray(q[:2], dtype=float) for q in self.avoided()]
         if not spots:
             return [int(i) for i in order]
