@@ -35,9 +35,9 @@ from tests.zenoh_helpers import ROOT, free_port
 SEED, MIN_REMOVED = 1, 1
 #: Wall seconds for one demo run (lockstep on two shared cores: 7 to 13 minutes measured).
 DEMO_TIMEOUT_S = 3000
-#: Looks allowed the CI's demo run (16 took 22 min of the slow suite, Dec. 20; the test asks for objects
-#: out, not for an empty box).
-CI_ATTEMPTS = 12
+#: Looks allowed the CI's demo run (16 took 22 min of the slow suite, 12 took 12 min, Dec. 20; the test
+#: asks for objects out, not for an empty box).
+CI_ATTEMPTS = 6
 HAND_QUAT = (0.0, 1.0, 0.0, 0.0)  # pointing down, hand x along base x
 POSE_TOL_M = 1e-9
 UNIT_TOL = 1e-9
@@ -169,7 +169,7 @@ def assert_trace_shows_the_run(text: str, cell: str) -> None:
 @pytest.mark.slow
 def test_demo_takes_the_objects_out_and_records_the_run(tmp_path):
     cell = "demobox"
-    # 12 looks, not the plan's 24: the test asks for a run that takes objects out, not for an empty box
+    # a few looks, not the plan's 24: the test asks for a run that takes objects out, not for an empty box
     # (tests/test_demo.py's unstable test does), and 24 looks of a box that does not empty add ~20 min to CI
     out, text = run_demo(tmp_path, cell, "--seed", str(SEED), "--max-attempts", str(CI_ATTEMPTS))
     fig = summary_figures(text)

@@ -4,7 +4,7 @@ The harness starts its router and a cell (sim, perception, the right arm's drive
 own process, from ``deploy/compose.yaml``) and one recorder per trial; the test reads what it left:
 ``results.json``, ``report.md``, the plots and every trial's MCAP trace (opened with ``mp trace``).  Then
 one trial again alone, by its id, and a cell killed under a trial (restarted, the trial run again).
-About 4 minutes on two shared cores.
+About 8 minutes on two shared cores.
 """
 
 from __future__ import annotations
@@ -32,7 +32,8 @@ from tests.zenoh_helpers import ROOT
 
 pytestmark = pytest.mark.slow
 
-OBJECTS = ("cylinder", "stapler")
+#: One object in the four conditions (with the stapler too, the fixture took 10 min of CI, Dec. 20).
+OBJECTS = ("cylinder",)
 RUN_TIMEOUT_S = 900
 #: Perception of the same object pose (the same scenario seed) twice: the centroids agree within this (m).
 SAME_POSE_TOL_M = 0.002
@@ -92,14 +93,14 @@ def test_the_report_and_plots_are_written(run_dir):
 def test_one_trial_runs_again_alone_on_a_cell_already_up_on_a_given_router(run_dir, tmp_path):
     """``--trial ID`` again, on a cell another process serves on the router (``mp experiment cells``), as
     cells on other machines would: the same scenario seed, so perception sees the same object pose."""
-    first = {r["id"]: r for r in results.load(run_dir / "results.json")["trials"]}["grasp/naive/stapler/00"]
+    first = {r["id"]: r for r in results.load(run_dir / "results.json")["trials"]}["grasp/naive/cylinder/00"]
     router = Router(tmp_path / "router.log")
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     argv = [sys.executable, "-m", "common.cli", "experiment", "cells", "--router", router.endpoint, "--first",
             "5", "-o", str(tmp_path / "cells")]
     cells = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     try:
-        done = mp("experiment", "grasp", "--trial", "grasp/naive/stapler/00", "--router", router.endpoint,
+        done = mp("experiment", "grasp", "--trial", "grasp/naive/cylinder/00", "--router", router.endpoint,
                   "--cell-names", "exp5", "-o", str(tmp_path / "again"))
         assert done.returncode == 0, done.stderr[-3000:]
     finally:

@@ -93,6 +93,15 @@ def test_the_cli_selects_subsets_and_refuses_a_trial_of_another_experiment():
         select_trials(Args)
 
 
+def test_the_cli_refuses_a_bound_under_one_naming_it(tmp_path, capsys):
+    from common import cli
+
+    for flag in ("--looks", "--cells", "--max-attempts"):
+        assert cli.main(["experiment", "empty_box", flag, "0", "-o", str(tmp_path / "run")]) == 2
+        assert f"{flag} 0" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()  # refused before anything was written
+
+
 # ------------------------------------------------------------------ the verdict
 
 

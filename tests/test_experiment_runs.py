@@ -2,8 +2,8 @@
 
 As ``tests/test_experiment_grasp.py`` for the grasp: the harness starts its router and a cell of real
 services, a recorder per trial, and the test reads what it left.  One unscrew of bottle 2 with the
-reactive adaptation (Sec. 3.4.2), one run of the vision strategy on the box (Sec. 3.4.3).  About 10
-minutes on two shared cores.
+reactive adaptation (Sec. 3.4.2), one run of the vision strategy on the box (Sec. 3.4.3), bounded to a few
+looks.  About 6 minutes on two shared cores.
 """
 
 from __future__ import annotations
@@ -22,6 +22,8 @@ from tests.zenoh_helpers import ROOT
 pytestmark = pytest.mark.slow
 
 RUN_TIMEOUT_S = 1800
+#: Looks of the vision run (``--looks``).
+CI_LOOKS = 3
 
 
 def mp(*args: str, timeout: float = RUN_TIMEOUT_S) -> subprocess.CompletedProcess:
@@ -62,13 +64,16 @@ def test_the_reactive_unscrew_of_bottle_2_takes_its_cap_off_and_is_judged_on_the
         assert (got["dir"] / png).exists()
 
 
-def test_the_vision_strategy_empties_the_box_with_the_supervisor_counting_attempts(tmp_path):
-    got = run(tmp_path, "empty_box", "--trials", "1", "--conditions", "vision")
+def test_a_vision_run_is_judged_with_the_supervisor_counting_attempts(tmp_path):
+    # a few looks, not the plan's 24: the test asks for a run judged and counted, not for an empty box
+    # (4 looks emptied it in 383 s, Dec. 20; 24 looks of a box that does not empty take 25 min of CI)
+    got = run(tmp_path, "empty_box", "--trials", "1", "--conditions", "vision", "--looks", str(CI_LOOKS))
     (r,) = got["doc"]["trials"]
     trial = protocol.trials("empty_box", 1, 0, conditions=("vision",))[0]
     assert (r["id"], r["seed"]) == (trial.id, trial.scenario_seed)
     m = r["metrics"]
     assert m["objects"] == 5 and m["attempts"] == len(m["per_attempt"])
+    assert 1 <= m["attempts"] <= CI_LOOKS, m  # --looks reached the plan
     # the supervisor's count (an attempt may take two objects out), none left when emptied
     assert_attempts_judged(m["per_attempt"], 5, m["left"], m["removed"])
     assert (r["outcome"] == "emptied") == (m["removed"] == 5) == (m["left"] == [])

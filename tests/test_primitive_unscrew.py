@@ -217,9 +217,13 @@ def test_unscrews_the_cap_of_bottle_2_in_wide_twists(side):
     print(f"{side}: {out.outputs['twist_moves']} twists, {out.measurements['elapsed_s']:.1f} s")
 
 
+#: Each bottle on one hand, both hands in all (the six pairs took 10 min of CI, Dec. 20; both hands unscrew
+#: bottle 2 in the fast suite, and the right hand bottle 1 over Zenoh).
+BOTTLE_SIDES = [("bottle_1", "right"), ("bottle_2", "left"), ("bottle_5", "left")]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("side", ["right", "left"])
-@pytest.mark.parametrize("bottle", ["bottle_1", "bottle_2", "bottle_5"])
+@pytest.mark.parametrize(("bottle", "side"), BOTTLE_SIDES)
 def test_unscrews_the_caps_of_three_bottles(bottle, side):
     """The chapter's defaults (30 deg twists) on three bottles of Fig. 3.17."""
     cell = welded_cell(bottle)

@@ -9,10 +9,11 @@ and the sim's ground truth (``mp/<cell>/truth/**``, read by the test only).
 
 These are the issue's behaviours end to end: the grasp's alignment on an off-axis cylinder (in the
 trace), naive against robust on the thin stapler, the sliding grasp of the wood block, place and
-release, slide in its force band, transport's velocity limit, box obstacle and collision stop, and
-unscrew on three bottles.  The same control laws are tested tick by tick in the in-process harness
-(``tests/test_primitive_*.py``); here the bus, the lockstep barrier and the process boundaries are
-in the loop.
+release, slide in its force band, transport's velocity limit, box obstacle and collision stop, unscrew
+of bottle 1, and the pick and place plan (on the other embodiments:
+``tests/test_plan_embodiments_over_zenoh.py``).  The same control laws are tested tick by tick in the
+in-process harness (``tests/test_primitive_*.py``); here the bus, the lockstep barrier and the process
+boundaries are in the loop.
 """
 
 from __future__ import annotations
@@ -518,9 +519,10 @@ def hand_over_cap(c: Cell) -> None:
 UNSTABLE_BOTTLE_2 = pytest.mark.unstable
 
 
+#: Bottle 5 is unscrewed in process on the left hand (tests/test_primitive_unscrew.py); over Zenoh it
+#: added 3 min to CI.
 @pytest.mark.parametrize("bottle", ["held_bottle_1",
-                                    pytest.param("held_bottle_2", marks=UNSTABLE_BOTTLE_2),
-                                    "held_bottle_5"])
+                                    pytest.param("held_bottle_2", marks=UNSTABLE_BOTTLE_2)])
 def test_unscrew_removes_the_cap(cell, bottle):
     cell.reset(bottle)
     hand_over_cap(cell)
@@ -581,19 +583,3 @@ def pick_and_place_a_to_b(cell: Cell) -> None:
 
 def test_the_pick_and_place_plan_moves_the_cylinder_from_a_to_b(cell):
     pick_and_place_a_to_b(cell)
-
-
-def test_the_same_pick_and_place_plan_moves_the_cylinder_on_the_panda(tmp_path):
-    """The unchanged plans/pick_and_place.yaml on a second, different embodiment: panda/arm."""
-    (tmp_path / "logs").mkdir()
-    (tmp_path / "runs").mkdir()
-    with running_cell("arm", tmp_path / "logs", tmp_path / "runs", robot="panda") as c:
-        pick_and_place_a_to_b(c)
-
-
-def test_the_same_pick_and_place_plan_moves_the_cylinder_on_the_left_arm(tmp_path):
-    """The unchanged plans/pick_and_place.yaml on torso/left, the SDH2-like hand, with its pinch preshape."""
-    (tmp_path / "logs").mkdir()
-    (tmp_path / "runs").mkdir()
-    with running_cell("left", tmp_path / "logs", tmp_path / "runs") as c:
-        pick_and_place_a_to_b(c)

@@ -33,6 +33,7 @@ import zenoh
 from common.config import zenoh_config
 from services.experiment import protocol, results
 from services.experiment.cells import LocalCell, RemoteCell, Router
+from services.experiment.empty_box import MAX_ATTEMPTS as EMPTY_BOX_LOOKS
 from services.experiment.harness import MAX_ATTEMPTS, Harness, Progress
 from services.experiment.trial import TrialRunner, stop_live_recorders
 
@@ -69,6 +70,9 @@ def add_parser(subparsers) -> None:
                         "recorded, and those recorded as error); the same experiment and --seed")
     p.add_argument("--max-attempts", type=int, default=MAX_ATTEMPTS,
                    help="starts of a trial whose cell keeps dying before it is recorded as error")
+    p.add_argument("--looks", type=int, default=None,
+                   help="empty_box: looks before a run ends unemptied (default per strategy: "
+                        + ", ".join(f"{k} {v}" for k, v in EMPTY_BOX_LOOKS.items()) + ")")
     p.set_defaults(func=main)
 
 
@@ -116,8 +120,9 @@ def main(args: argparse.Namespace) -> int:
     # in the background, where the shell leaves SIGINT ignored (a `nohup ... &` run kept going, Dec. 2026)
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
-    if args.cells < 1 or args.max_attempts < 1:
-        say(f"--cells {args.cells} and --max-attempts {args.max_attempts} must be at least 1")
+    if args.cells < 1 or args.max_attempts < 1 or (args.looks is not None and args.looks < 1):
+        say(f"--cells {args.cells}, --max-attempts {args.max_attempts} and --looks {args.looks} must be at "
+            "least 1")
         return 2
     if args.name == "report":
         if args.output is None:
@@ -206,7 +211,7 @@ def run(args: argparse.Namespace, trials: list[protocol.Trial], out: Path, n_cel
             say(f"{len(cells)} cell(s) up in {time.monotonic() - t0:.0f} s on {endpoint}; "
                 f"{len(trials)} trials; results in {out}")
             harness = Harness(trials, cells, lambda c: TrialRunner(session, endpoint, c.cell, out / "traces",
-                                                                    out / "logs"),
+                                                                    out / "logs", looks=args.looks),
                               session, out, header, args.seed, Progress(len(trials)),
                               max_attempts=args.max_attempts, say=say, records=kept)
             records = harness.run()

@@ -357,8 +357,10 @@ def object_obstacle(centroid, extent, top_z: float, table_z: float,
 class TrialRunner:
     """Runs trials on one cell (one at a time), over an open session."""
 
-    def __init__(self, session: zenoh.Session, endpoint: str, cell: str, traces: Path, logs: Path):
+    def __init__(self, session: zenoh.Session, endpoint: str, cell: str, traces: Path, logs: Path,
+                 looks: int | None = None):
         self.session, self.endpoint, self.cell, self.traces, self.logs = session, endpoint, cell, traces, logs
+        self.looks = looks  # empty_box: the plan's max_attempts; None: the strategy's default
         self.bus = Bus(session)
         self.observer = Observer(session, cell)
 
@@ -575,7 +577,8 @@ class TrialRunner:
 
         sup = Supervisor(run_node, left, now_s)
         n = len(left())
-        inputs = empty_box.plan_inputs(trial.scenario_seed, strategy, self.observer.state().ee_pose[3:])
+        inputs = empty_box.plan_inputs(trial.scenario_seed, strategy, self.observer.state().ee_pose[3:],
+                                       self.looks)
         inputs["seed"] = trial.approach_seed  # the plan's own draws (the box is the scenario seed's)
         walk = PlanRun(*empty_box.plan_of(inputs))
         plan_outcome = walk.run(sup)
