@@ -50,7 +50,7 @@ import dataclasses
 import json
 import math
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -369,7 +369,8 @@ def check_param_value(spec: Mapping[str, Any], value: Any) -> str:
     """'' if a literal ``value`` fits a vocabulary parameter ``spec`` (type, range, choices), else why not.
 
     ``spec`` is one entry of a vocabulary document's ``params`` (``services.executor.vocabulary``):
-    ``type`` one of ``float int bool str list[float] list[Any]``, ``?`` when None is allowed.
+    ``type`` one of ``float int bool str list[float] list[list[float]] list[Any]``, ``?`` when None is
+    allowed.
     """
     kind = str(spec.get("type", "Any"))
     if kind.endswith("?"):
@@ -399,13 +400,22 @@ def check_param_value(spec: Mapping[str, Any], value: Any) -> str:
         choices = spec.get("choices") or []
         return "" if not choices or value in choices else f"{value!r} is not one of {choices}"
     if kind.startswith("list"):
-        if not isinstance(value, (list, tuple)):
-            return f"{value!r} is not a list"
-        if kind == "list[float]":
-            for i, v in enumerate(value):
-                why = number(v, f"[{i}] = ")
-                if why:
-                    return why
+        return _list_value(kind, value, number)
+    return ""
+
+
+def _list_value(kind: str, value: Any, number: Callable[[Any, str], str], path: str = "") -> str:
+    """'' if ``value`` is a list of ``kind`` (``list[float]``, ``list[list[float]]``, ``list[Any]``), else
+    why not, naming the item (``[1][2] = nan is not a finite number``)."""
+    if not isinstance(value, (list, tuple)):
+        return f"{path + ' = ' if path else ''}{value!r} is not a list"
+    inner = kind[len("list["):-1]
+    for i, v in enumerate(value):
+        at = f"{path}[{i}]"
+        why = (number(v, f"{at} = ") if inner == "float" else
+               _list_value(inner, v, number, at) if inner.startswith("list") else "")
+        if why:
+            return why
     return ""
 
 

@@ -498,8 +498,10 @@ def test_the_object_where_the_last_grasp_failed_is_taken_last(cell):
     assert once.outputs["avoided"] == [pytest.approx(again)]
     earlier = _detect(cell, _Port(reply), pick="random", avoid_earlier=[missed], **BOX).outputs
     assert earlier["centroid"][:2] == pytest.approx(left.centroid[:2])  # an earlier place alone counts too
-    with pytest.raises(ParamError, match=r"avoid_earlier\[1\] = \[0.4, nan, 0.9\]: expected a position"):
+    with pytest.raises(ParamError, match=r"avoid_earlier\[1\]\[1\] = nan: not a finite number"):
         _detect(cell, _Port(reply), avoid_earlier=[missed, [0.4, float("nan"), 0.9]], **BOX)
+    with pytest.raises(ParamError, match=r"avoid_earlier\[0\] = \[0.4, 0.9\]: expected 3 values, got 2"):
+        _detect(cell, _Port(reply), avoid_earlier=[[0.4, 0.9]], **BOX)
 
 
 def test_the_fingertips_stay_over_the_walls(cell):

@@ -146,6 +146,12 @@ def _edit(path: str, value) -> dict:
         ),
         (
             "nodes.0.params",
+            {"waypoints": [[0.4, 0.0, 0.9, 0.0, 1.0, 0.0, "x"]]},
+            "params.waypoints: [0][6] = 'x' is not a finite",
+        ),
+        ("nodes.0.params", {"waypoints": [0.4]}, "params.waypoints: [0] = 0.4 is not a list"),
+        (
+            "nodes.0.params",
             {"speed": 1.0},
             "t.yaml:node go:params.speed: unknown parameter 'speed'; valid: [",
         ),

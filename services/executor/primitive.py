@@ -37,12 +37,15 @@ class ParamError(ValueError):
 
 
 def param(default: Any, *, unit: str = "", lo: float | None = None, hi: float | None = None,
-          doc: str = "", choices: tuple[str, ...] = (), length: int | None = None):
+          doc: str = "", choices: tuple[str, ...] = (), length: int | None = None,
+          item_length: int | None = None):
     """Declare a parameter field: default, unit, inclusive range [lo, hi], description.
 
-    For tuples, ``lo``/``hi`` bound every element and ``length`` fixes the size.
+    For tuples, ``lo``/``hi`` bound every number and ``length`` fixes the size; for a tuple of tuples
+    (``tuple[tuple[float, ...], ...]``: positions, poses) ``item_length`` fixes each item's size.
     """
-    meta = {"unit": unit, "lo": lo, "hi": hi, "doc": doc, "choices": choices, "length": length}
+    meta = {"unit": unit, "lo": lo, "hi": hi, "doc": doc, "choices": choices, "length": length,
+            "item_length": item_length}
     if isinstance(default, (list, tuple)):
         return dataclasses.field(default_factory=lambda d=tuple(default): d, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -94,6 +97,9 @@ def _coerce(name: str, tp: Any, value: Any, meta: Mapping[str, Any], where: str)
         item = args[0] if args else Any
         if item is float:
             return tuple(_check_number(f"{name}[{i}]", v, meta, where) for i, v in enumerate(value))
+        if typing.get_origin(item) is tuple:  # each item a tuple itself, of item_length values
+            inner = {**meta, "length": meta.get("item_length"), "item_length": None}
+            return tuple(_coerce(f"{name}[{i}]", item, v, inner, where) for i, v in enumerate(value))
         return tuple(value)
     return value
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import math
-from typing import Any
 
 import numpy as np
 
@@ -280,22 +279,14 @@ class DetectObjectsParams:
         None, unit="m", length=3, lo=-5.0, hi=5.0,
         doc="a random pick takes an object this near (`avoid_radius_m`, in x, y) last: where the last grasp "
             "failed (a plan's back-off's start_position); None: none")
-    avoid_earlier: tuple[Any, ...] = param(
-        (), unit="m", doc="more places (3,) taken last, as avoid_position: the last look's `avoided` output")
+    avoid_earlier: tuple[tuple[float, ...], ...] = param(
+        (), unit="m", lo=-5.0, hi=5.0, item_length=3,
+        doc="more places (3,) taken last, as avoid_position: the last look's `avoided` output")
     avoid_radius_m: float = param(AVOID_RADIUS_M, unit="m", lo=0.0, hi=0.5,
                                   doc="see avoid_position (the grasp's alignment moves the hand up to 3 cm)")
 
     def validate(self) -> None:
         check_bounds(self.bounds_min, self.bounds_max)
-        check_places(self.avoid_earlier, "avoid_earlier")
-
-
-def check_places(places, name: str) -> None:
-    """ParamError naming the item of ``places`` that is not 3 finite numbers."""
-    for i, q in enumerate(places):
-        if not (isinstance(q, (list, tuple)) and len(q) == 3 and all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in q)):
-            raise ParamError(f"{name}[{i}] = {q!r}: expected a position (3 finite numbers, m)")
 
 
 class DetectObjects(_Asking):

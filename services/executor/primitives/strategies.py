@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
 
 import numpy as np
 
@@ -63,7 +62,6 @@ from services.executor.primitives.perception import (
     _bounds_doc,
     _pose,
     check_bounds,
-    check_places,
     kind_default,
 )
 
@@ -128,13 +126,13 @@ class ApproachVectorParams:
         None, unit="m", length=3, lo=-5.0, hi=5.0,
         doc="vision: an object this near (avoid_radius_m) is taken last: where the last grasp failed "
             "(detect_objects')")
-    avoid_earlier: tuple[Any, ...] = param(
-        (), unit="m", doc="vision: more places (3,) taken last: the last look's `avoided` (detect_objects')")
+    avoid_earlier: tuple[tuple[float, ...], ...] = param(
+        (), unit="m", lo=-5.0, hi=5.0, item_length=3,
+        doc="vision: more places (3,) taken last: the last look's `avoided` (detect_objects')")
     avoid_radius_m: float = param(AVOID_RADIUS_M, unit="m", lo=0.0, hi=0.5, doc="vision: see avoid_position")
 
     def validate(self) -> None:
         check_bounds(self.bounds_min, self.bounds_max)
-        check_places(self.avoid_earlier, "avoid_earlier")
         if self.strategy != "vision" and self.top_m is not None and self.top_m < self.bounds_min[2]:
             raise ParamError(f"approach_vector: top_m = {self.top_m} m: below the region's bottom "
                              f"(bounds_min z {self.bounds_min[2]} m), where the {self.strategy} approaches "

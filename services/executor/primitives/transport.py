@@ -108,8 +108,8 @@ class TransportParams:
     acceleration_limits: tuple[float, ...] = param(
         (0.0,) * 6, unit="m/s^2, rad/s^2", lo=0.0, hi=100.0, length=6,
         doc="ACCELERATION_LIMITS per base axis; all zero = none, else a zero fixes that axis")
-    waypoints: tuple[Any, ...] = param(
-        (), unit="m, quaternion wxyz",
+    waypoints: tuple[tuple[float, ...], ...] = param(
+        (), unit="m, quaternion wxyz", item_length=7,
         doc="WAYPOINTS: hand poses (x y z qw qx qy qz) passed through in order before the target")
     obstacles: tuple[Any, ...] = param(
         (), doc="OBSTACLES: {type: sphere, center, radius} | {type: box, center, half_size, quat?} | "
