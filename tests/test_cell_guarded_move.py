@@ -53,12 +53,17 @@ def start_cell(spawn, clock: str, seed: int = 0):
     return sim, arm
 
 
+#: Wall seconds the guarded move may take: about 50 sim s of motion, in lockstep well under real time on a
+#: loaded machine (240 s timed out beside two experiment cells, Dec. 20)
+MOVE_WALL_S = 900
+
+
 def guarded_move(endpoint: str, *extra: str) -> dict:
     env = {**os.environ, "MP_CONNECT": endpoint, "MP_CELL": CELL}
     out = subprocess.run([sys.executable, "-m", "common.cli", "guarded-move", "--arm", "right",
                           "--direction", "0,0,-1", "--speed", "0.005", "--force", str(THRESHOLD_N),
-                          "--timeout", "240", "--json", *extra],
-                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+                          "--timeout", str(MOVE_WALL_S), "--json", *extra],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=MOVE_WALL_S + 60)
     assert out.stdout.strip(), f"no result; stderr:\n{out.stderr}"
     return json.loads(out.stdout.strip().splitlines()[-1])
 

@@ -430,6 +430,19 @@ def test_slide_keeps_the_normal_force_in_band_while_moving_the_block(cell):
 # ------------------------------------------------------------------ transport
 
 
+#: Sim seconds of arm states a check after a stop reads, and wall seconds it waits for them (the lockstep
+#: runs well under real time on a loaded machine: a fixed 1 s wall sleep saw no state, Dec. 20)
+SETTLE_SIM_S, SETTLE_WALL_S = 0.5, 60.0
+
+
+def wait_states(c: Cell, t0_ns: int, t1_ns: int) -> list[ArmState]:
+    """The arm states stamped in [t0_ns, t1_ns] once the stream has gone SETTLE_SIM_S past t0_ns."""
+    deadline = time.monotonic() + SETTLE_WALL_S
+    while time.monotonic() < deadline and not c.states_between(t0_ns + int(SETTLE_SIM_S * 1e9), t1_ns):
+        time.sleep(0.05)
+    return c.states_between(t0_ns, t1_ns)
+
+
 def speeds(states: list[ArmState]) -> np.ndarray:
     """Hand speeds (m/s) between consecutive states, from their poses and stamps."""
     p = np.array([s.ee_pose[:3] for s in states])
@@ -474,8 +487,7 @@ def test_transport_stops_on_a_collision_force(cell):
     assert result.measurements["force_n"] >= 15.0
     forces = [np.linalg.norm(s.wrench[:3]) for s in window(cell, result)[:-1]]
     assert max(forces) < 15.0 + COLLISION_STEP_N  # it stopped at the first tick above (one tick's rise)
-    time.sleep(1.0)
-    settled = cell.states_between(result.stamp_ns + 200_000_000, result.stamp_ns + 10**12)
+    settled = wait_states(cell, result.stamp_ns + 200_000_000, result.stamp_ns + 10**12)
     assert settled and max(np.max(np.abs(s.qd)) for s in settled) < STOPPED_RAD_S
 
 
