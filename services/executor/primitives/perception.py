@@ -429,9 +429,9 @@ class DetectObjects(_Asking):
         """The places taken last: ``avoid_earlier`` then ``avoid_position``, the :data:`AVOID_MEMORY` latest,
         a place within half ``avoid_radius_m`` of a later one dropped (the ``avoided`` output)."""
         p = self.params
-        places = [tuple(float(v) for v in q) for q in p.avoid_earlier]
+        places = list(p.avoid_earlier)  # tuples of floats, made so by make_params
         if p.avoid_position is not None:
-            places.append(tuple(float(v) for v in p.avoid_position))
+            places.append(p.avoid_position)
         kept: list[tuple[float, ...]] = []
         for q in reversed(places):
             if all(math.dist(q[:2], k[:2]) >= p.avoid_radius_m / 2 for k in kept):

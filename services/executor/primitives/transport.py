@@ -83,13 +83,10 @@ DRIVER_LINEAR_M_S = 0.45
 DRIVER_ANGULAR_RAD_S = 1.4
 
 
-def _check_pose(name: str, value: Any) -> None:
+def _check_pose(name: str, value: tuple[float, ...] | None) -> None:
+    """ParamError for a zero quaternion (make_params has checked the 7 values are finite numbers)."""
     if value is None:
         return
-    if len(value) != 7:
-        raise ParamError(f"transport: {name} = {list(value)!r}: expected 7 values (x, y, z, qw, qx, qy, qz)")
-    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value):
-        raise ParamError(f"transport: {name} = {list(value)!r}: not 7 finite numbers")
     if math.sqrt(sum(v * v for v in value[3:])) < 1e-6:
         raise ParamError(f"transport: {name} = {list(value)!r}: a zero quaternion")
 
@@ -171,8 +168,6 @@ class TransportParams:
     def validate(self) -> None:
         _check_pose("target", self.target)
         for i, wp in enumerate(self.waypoints):
-            if not isinstance(wp, (list, tuple)):
-                raise ParamError(f"transport: waypoints[{i}] = {wp!r}: expected 7 values")
             _check_pose(f"waypoints[{i}]", wp)
         try:
             parse_obstacles(self.obstacles)
