@@ -43,13 +43,14 @@ nodes:
              avoid_position: $nodes.back_off.outputs.start_position | null,
              avoid_earlier: "$nodes.look.outputs.avoided | []", clear_first: 1.0}
     on: {found: take_out, cornered: to_push, none_left: success, max_visits: failure, default: failure}
-  # vision: the last object in a corner, where every approach puts an open finger on a wall's top (a tennis
-  # ball: 16 grasps of 16, Dec. 2026), or along a wall with no grasp across it (a toy hammer): the hook's
-  # straight finger on its top rolls or slides it toward the box's middle, then the hand gets out and looks
-  # again.  Three pushes in a run at most, then the grasp
+  # vision: an object in a corner, where every approach puts an open finger on a wall's top (a tennis
+  # ball: 16 grasps of 16, Dec. 2026), or along a wall with no grasp across it (a toy hammer), its way to the
+  # middle clear of the others: the hook's straight finger on its top rolls or slides it toward the box's
+  # middle, then the hand gets out and looks again.  Five pushes in a run at most (one for each object), then
+  # the grasp
   - id: to_push
     primitive: transport
-    max_visits: 3
+    max_visits: 5
     params: {target: $nodes.look.outputs.push_above, obstacles: $inputs.walls, planner_clearance_m: 0.0}
     on: {success: push, max_visits: take_out, default: climb_out}
   - id: push

@@ -34,12 +34,14 @@ from services.executor.primitives.perception import (
     FINGER_FACE_M,
     FINGERTIP_M,
     HOOK_FINGER_M,
+    HOOK_OVER_TOP_M,
     MAX_SIDE_SHIFT_M,
     PINCH_FOOTPRINT_M,
     PINCH_MARGIN_M,
     PINCH_SPAN_M,
     PUSH_CLEARANCE_M,
     open_span_m,
+    rect_gap,
 )
 from services.experiment.box_truth import box_of, objects_in_box
 from services.hand.hands import KINDS
@@ -390,24 +392,57 @@ def test_a_ball_in_a_corner_is_pushed_out_before_a_grasp(cell):
     assert o["push_above"][2] - o["push_approach"][2] == pytest.approx(0.08)
     assert len(o["approach"]) == 7 and o["preshape"] == "default"
     assert _detect(cell, _Port(reply), pick="random", **BOX).event == "found"
-    # with another object in the box the push could shove into it (over the bus, Dec. 2026): no push then
-    other = _cluster(0.42, -0.05, 0.8)
-    with_other = DetectReply(stamp_ns=1, clusters=(ball, other))
-    outs = [_detect(cell, _Port(with_other, [k]), pick="random", clear_first=0.0, push_cornered=True, **BOX)
-            for k in range(1, 9)]
-    assert all(o.event == "found" for o in outs)
-    assert any(o.outputs["centroid"][:2] == pytest.approx([0.608, 0.06]) for o in outs)  # the ball drawn too
     free = dataclasses.replace(ball, centroid=(0.5, 0.0, 0.797),
                                approaches=tuple((0.5, 0.0, *a[2:]) for a in ball.approaches))
     assert _detect(cell, _Port(DetectReply(stamp_ns=1, clusters=(free,))), pick="random", push_cornered=True,
                    **BOX).event == "found"
 
 
+def test_a_cornered_object_is_pushed_only_along_a_clear_path(cell):
+    """The cornered ball of the test above with another object in the box.  The push goes toward the middle
+    when its path keeps OTHERS_GAP_M from the other's footprint: the ball's own footprint swept ``push_m``
+    (a push with no such check shoved the object into the others, the hand stuck at 124 N, over the bus,
+    Dec. 2026), and the hook's curled fingers swept as far, over objects lower than the ball's top plus
+    HOOK_OVER_TOP_M.  With no room for any grasp, every look pushes; an object with room is taken first."""
+    ball = dataclasses.replace(_cluster(0.608, 0.06, 0.827, yaw=0.3), extent=(0.063, 0.061, 0.03))
+
+    def events(other, **kw):
+        reply = DetectReply(stamp_ns=1, clusters=(ball, other))
+        outs = [_detect(cell, _Port(reply, [k]), pick="random", push_cornered=True, clear_first=1.0,
+                        **{**BOX, **kw}) for k in range(1, 9)]
+        return {(o.event, tuple(np.round(o.outputs["centroid"][:2], 3).tolist())) for o in outs}
+
+    # another in the opposite corner, on the line of the ball's push: its own push comes toward the ball.
+    # Along that line the ball's swept footprint stays 0.17 m - push_m from it, the curled fingers' sweep
+    # 0.10 m - push_m (both less OTHERS_GAP_M)
+    ball_pushed, other_pushed = ("cornered", (0.608, 0.06)), ("cornered", (0.4, -0.065))
+    low = _cluster(0.4, -0.065, 0.8)  # lower than the ball's top: the curled fingers pass over it
+    assert events(low, push_m=0.08) == {ball_pushed, other_pushed}  # both paths clear: the draw decides
+    assert events(low, push_m=0.12) == {ball_pushed}  # the ball is too tall for the other's push
+    tall = dataclasses.replace(low, top_z=0.827 + HOOK_OVER_TOP_M["barrett"] + 0.01)
+    assert events(tall, push_m=0.12) == {other_pushed}
+    # longer, either object would be shoved into the other: no push, a grasp (with no room: the first drawn)
+    assert {e for e, _ in events(low, push_m=0.2)} == {"found"}
+    roomy = _cluster(0.5, -0.01, 0.8)  # in the middle: its grasp has room, taken before any push
+    assert events(roomy) == {("found", (0.5, -0.01))}
+
+
+def test_rect_gap_is_the_separation_of_two_footprints():
+    square = (np.zeros(2), np.eye(2), np.array([0.5, 0.5]))
+    assert rect_gap(square, (np.array([2.0, 0.0]), np.eye(2), np.array([0.5, 0.5]))) == pytest.approx(1.0)
+    assert rect_gap(square, (np.array([0.5, 0.5]), np.eye(2), np.array([0.5, 0.5]))) == pytest.approx(-0.5)
+    turned = np.array([[1.0, -1.0], [1.0, 1.0]]) / math.sqrt(2)  # a diamond beside the square's corner
+    gap = rect_gap(square, (np.array([1.5, 1.5]), turned, np.array([0.5, 0.5])))
+    assert gap == pytest.approx(math.sqrt(2) * 1.5 - 0.5 - math.sqrt(2) / 2)  # along the diagonal
+
+
+
 def test_an_object_too_long_to_close_along_by_a_wall_is_pushed_off_it(cell):
     """The toy hammer by the +y wall, its length (12 cm) along it: no room across it, too long for the pinch,
     and along it longer than the open hand's span (8.2 cm; over the bus 16 grasps of 16 closed on nothing,
     Dec. 2026).  With ``push_cornered`` the look says ``cornered``, the push toward the middle (away from the
-    wall); in the middle the hammer is taken across, ``found``."""
+    wall); in the middle the hammer is taken across, ``found``.  With another object in the box, the approach
+    along its length counts as one with no room."""
     def hammer(y):
         c = dataclasses.replace(_cluster(0.5, y, 0.785, yaw=math.pi / 2), extent=(0.12, 0.07, 0.024))
         return DetectReply(stamp_ns=1, clusters=(c,))
@@ -420,6 +455,14 @@ def test_an_object_too_long_to_close_along_by_a_wall_is_pushed_off_it(cell):
         assert d[1] < -0.07 and abs(d[0]) < 0.01  # toward the middle: off the +y wall
         assert _detect(cell, _Port(hammer(0.0)), pick="random", seed=seed, push_cornered=True,
                        **BOX).event == "found"
+    # with a ball in a -y corner (no room for it either, off the hammer's path), the approach along the
+    # hammer's length counts as no room: every look pushes the hammer or the ball, none grasps
+    ball = dataclasses.replace(_cluster(0.4, -0.065, 0.8), extent=(0.063, 0.061, 0.03))
+    two = DetectReply(stamp_ns=1, clusters=(hammer(0.065).clusters[0], ball))
+    outs = [_detect(cell, _Port(two, [k]), pick="random", push_cornered=True, clear_first=1.0, **BOX)
+            for k in range(1, 9)]
+    assert {o.event for o in outs} == {"cornered"}
+    assert any(o.outputs["centroid"][1] > 0.0 for o in outs)  # the hammer pushed on some looks
 
 
 def _finger_corners(rects, approach) -> np.ndarray:

@@ -105,6 +105,13 @@ OTHERS_GAP_M = 0.005
 HOOK_FINGER_M = {"barrett": (-0.043, 0.144), "sdh2": (-0.083, 0.169)}
 #: The pressing fingertip starts this far over the object's top before the slide presses down, m.
 PUSH_CLEARANCE_M = 0.008
+#: The hook preshape's other fingers seen from above, per hand kind, (x_min, x_max, y_min, y_max) in the hand
+#: frame, m, and how far their lowest point stands over the object's top while the pressing finger presses
+#: on it, m (models/barrett_bh8.xml: F1 and F2 0.3 closed span x -0.049..0.057, y +-0.035, their lowest
+#: point 3.8 cm over F3's tip, which presses up to 1.5 cm into the top).  A push's path is checked against
+#: the other objects with them (:meth:`DetectObjects._push_clear`).
+HOOK_FOOTPRINT_M = {"barrett": (-0.049, 0.057, -0.035, 0.035)}
+HOOK_OVER_TOP_M = {"barrett": 0.023}
 
 #: How near (x, y, m) to ``avoid_position`` an object is taken last: a grasp's alignment moves the hand up
 #: to 3 cm (three 1 cm corrections in the box plan) from the approach.
@@ -206,6 +213,17 @@ def rect_distance(points: np.ndarray, rect) -> np.ndarray:
     return outside + np.minimum(local.max(axis=1), 0.0)
 
 
+def rect_gap(a, b) -> float:
+    """The gap (m) between two :func:`footprint_rect` rectangles along the axis that separates them most (of
+    their four sides' directions); negative: they overlap.  It is never more than their distance."""
+    best = -math.inf
+    for rect in (a, b):
+        for n in np.asarray(rect[1]).T:
+            reach = float(np.abs(a[1].T @ n) @ a[2] + np.abs(b[1].T @ n) @ b[2])
+            best = max(best, abs(float((np.asarray(b[0]) - a[0]) @ n)) - reach)
+    return best
+
+
 def open_span_m(kind: str) -> float:
     """Between the open fingers' inner faces along the hand x, m (:data:`FINGER_FOOTPRINT_M`; the Barrett's
     F3 to F1/F2: 8.2 cm): an object longer than this along the closing does not go between them."""
@@ -298,10 +316,11 @@ class DetectObjects(_Asking):
     (3,) m; ``count``: objects seen; ``preshape``: the grasp's PREGRASP_TYPE for this approach, ``default``
     or ``pinch`` (a flat object by a wall, along its length: :meth:`_pinch`)),
     ``none_left`` (no cluster in the region), ``failure`` (no answer, or an object with no approach),
-    and with ``push_cornered`` ``cornered``: the chosen object is the only one in the region, and its
-    approach puts an open finger past the region's edge (a tennis ball in a corner of the box: 16 grasps of
-    16 came down on the wall's top, Dec. 2026) or closes along a length the open hand cannot span
-    (:meth:`_cornered`) -- ``found``'s outputs, and ``push_approach`` (hand pose (7,), hand x toward the
+    and with ``push_cornered`` ``cornered``: the chosen object's approach puts an open finger past the
+    region's edge (a tennis ball in a corner of the box: 16 grasps of 16 came down on the wall's top, Dec.
+    2026) or closes along a length the open hand cannot span (:meth:`_cornered`), and the push's path is
+    clear of the other objects (:meth:`_push_clear`); a look where no object has room takes such a push
+    before a grasp with no room -- ``found``'s outputs, and ``push_approach`` (hand pose (7,), hand x toward the
     region's middle, the hook's pressing finger :data:`PUSH_CLEARANCE_M` over the object's top centre),
     ``push_above`` (it raised by ``above_m``) and ``push_target`` (3,) (the hand
     ``push_m`` further toward the middle): a slide from there rolls or slides the object out.
@@ -353,37 +372,47 @@ class DetectObjects(_Asking):
                    "avoided": self.avoided()}
         where = f"the {self.params.pick} at {np.round(chosen.centroid, 3).tolist()}"
         measurements = {"count": float(len(objects)), "n_points": float(chosen.n_points)}
-        # alone in the box only: with others there the push shoved into them (over the bus, Dec. 2026: three
-        # pushes in a box of 5, the hand stuck at 124 N after the third)
-        if self.params.push_cornered and len(objects) == 1 and self._cornered(chosen, grasp):
+        if self._pushable(chosen, grasp):
             return Outcome("cornered", f"{len(objects)} object(s); {where}: no approach takes it by the "
                                        "walls: push it toward the middle",
                            measurements=measurements, outputs={**outputs, **self._push(chosen)})
         return Outcome("found", f"{len(objects)} object(s); {where}", measurements=measurements,
                        outputs=outputs)
 
+    def _pushable(self, cluster: ObjectCluster, grasp: tuple[float, ...] | None) -> bool:
+        """Whether ``push_cornered`` says ``cornered`` for ``cluster`` and its ``grasp``: it is
+        :meth:`_cornered` and the push's path is clear (:meth:`_push_clear`)."""
+        return (self.params.push_cornered and grasp is not None and self._cornered(cluster, grasp)
+                and self._push_clear(cluster))
+
     def _cornered(self, cluster: ObjectCluster, grasp: tuple[float, ...]) -> bool:
         """Whether a push should come before the grasp: the hand kind has a hook finger, ``cluster`` is one
         object, and ``grasp`` (the default preshape) either puts an open finger past the region's edge by
-        more than :data:`FOOTPRINT_SLACK_M`, or closes along an object longer than the open hand's span
-        (:func:`open_span_m`: a toy hammer by a wall, no room across it and too long for the pinch, was
-        approached along its length 16 times, each closing on nothing, Dec. 2026)."""
+        more than :data:`FOOTPRINT_SLACK_M`, or is :meth:`_too_long`."""
         kind = self.embodiment.hand_kind
         if kind not in HOOK_FINGER_M or kind not in FINGER_FOOTPRINT_M or self.preshape != "default":
             return False
         if not _alone(cluster):
             return False
-        if self._wall_clearance(grasp) + FOOTPRINT_SLACK_M < -1e-12:
-            return True
+        return self._wall_clearance(grasp) + FOOTPRINT_SLACK_M < -1e-12 or self._too_long(cluster, grasp)
+
+    def _too_long(self, cluster: ObjectCluster, grasp: tuple[float, ...]) -> bool:
+        """Whether ``grasp`` (the default preshape, over one object) closes along an object longer than the
+        open hand's span (:func:`open_span_m`): a toy hammer by a wall, no room across it and too long for
+        the pinch, was approached along its length 16 times, each closing on nothing (Dec. 2026)."""
+        kind = self.embodiment.hand_kind
+        if kind not in FINGER_FOOTPRINT_M or self.preshape != "default" or not _alone(cluster):
+            return False
         _, sides, half = footprint_rect(cluster)
         along = sides[:, int(np.argmax(half))]
         closing = quat_to_rot(grasp[3:])[:2, 0]
         too_long = 2.0 * float(np.max(half)) > open_span_m(kind)
         return too_long and abs(float(closing @ along)) > math.cos(math.pi / 4)
 
-    def _push(self, cluster: ObjectCluster) -> dict:
-        """The push's outputs (see the class): the hook's finger over ``cluster``'s top centre, the hand's x
-        toward the region's middle."""
+    def _push_frame(self, cluster: ObjectCluster) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The push of ``cluster``: (its direction (2,), unit, toward the region's middle; the hand's
+        rotation (3, 3), its x that way; the hand's position (3,), the hook's finger
+        :data:`PUSH_CLEARANCE_M` over the object's top centre), base frame."""
         x_off, depth = HOOK_FINGER_M[self.embodiment.hand_kind]
         middle = (np.asarray(self.params.bounds_min[:2]) + np.asarray(self.params.bounds_max[:2])) / 2
         top = np.array([*cluster.approaches[0][:2], cluster.top_z])
@@ -392,10 +421,46 @@ class DetectObjects(_Asking):
         d = d / norm if norm > 1e-9 else np.array([1.0, 0.0])
         rot = down_rotation(math.atan2(d[1], d[0]))
         hand = top - rot @ np.array([x_off, 0.0, 0.0]) + [0.0, 0.0, depth + PUSH_CLEARANCE_M]
+        return d, rot, hand
+
+    def _push(self, cluster: ObjectCluster) -> dict:
+        """The push's outputs (see the class): :meth:`_push_frame`, the target ``push_m`` further."""
+        d, rot, hand = self._push_frame(cluster)
         target = hand + self.params.push_m * np.array([d[0], d[1], 0.0])
         return {"push_approach": _pose(hand, rot),
                 "push_above": _pose(hand + [0.0, 0.0, self.params.above_m], rot),
                 "push_target": tuple(float(v) for v in target)}
+
+    def _push_paths(self, cluster: ObjectCluster) -> list[tuple[tuple, float]]:
+        """What the push sweeps, as :func:`footprint_rect` rectangles with the height (base z, m) under which
+        an object does not meet it: the object's footprint moved ``push_m`` toward the middle (every other
+        object meets it), and the hook's other fingers (:data:`HOOK_FOOTPRINT_M`) moved as far (an object
+        lower than the pushed one's top plus :data:`HOOK_OVER_TOP_M` passes under them)."""
+        kind = self.embodiment.hand_kind
+        d, rot, hand = self._push_frame(cluster)
+        along = self.params.push_m
+        frame = np.column_stack([d, [-d[1], d[0]]])
+        centre, sides, half = footprint_rect(cluster)
+        reach = np.abs(frame.T @ sides) @ half
+        paths = [((centre + d * along / 2, frame, np.array([reach[0] + along / 2, reach[1]])), -math.inf)]
+        if kind in HOOK_FOOTPRINT_M:
+            x0, x1, y0, y1 = HOOK_FOOTPRINT_M[kind]
+            mid = hand[:2] + rot[:2, :2] @ [(x0 + x1) / 2, (y0 + y1) / 2] + d * along / 2
+            hook = (mid, frame, np.array([(x1 - x0) / 2 + along / 2, (y1 - y0) / 2]))
+            paths.append((hook, float(cluster.top_z) + HOOK_OVER_TOP_M[kind]))
+        return paths
+
+    def _push_clear(self, cluster: ObjectCluster) -> bool:
+        """Whether the push of ``cluster`` keeps :data:`OTHERS_GAP_M` from the other objects' footprints
+        along its paths (:meth:`_push_paths`).  In a box of five, a push with no such check shoved the
+        object into the others, three times in a run, the hand stuck at 124 N after the third (over the
+        bus, Dec. 2026); pushing only the last object left others by a wall to fail 12 grasps running."""
+        for other in self.others:
+            rect = footprint_rect(other)
+            for path, under in self._push_paths(cluster):
+                if float(other.top_z) > under and rect_gap(path, rect) < OTHERS_GAP_M - 1e-12:
+                    return False
+        return True
 
     def _choose_graspable(self, objects: list[ObjectCluster], tick: Tick, rng: np.random.Generator,
                           prefer_room: bool = True) -> tuple[ObjectCluster, tuple[float, ...] | None]:
@@ -403,14 +468,16 @@ class DetectObjects(_Asking):
         approach).  A random pick draws the objects in a random order and takes the first whose approach
         keeps the open fingers within the region (:data:`FOOTPRINT_SLACK_M`) and off the other objects
         (:data:`OTHERS_GAP_M`), the first drawn when none does: an object whose every approach lands a finger
-        on its neighbour mostly waits until that one is out (a sponge beside a tennis ball, Dec. 2026).
+        on its neighbour mostly waits until that one is out (a sponge beside a tennis ball, Dec. 2026); an
+        approach closing along a length the open hand cannot span (:meth:`_too_long`) has no room.  When none
+        has room, the first drawn that :meth:`_pushable` says can be pushed is taken.
         Without ``prefer_room`` (drawn with probability 1 - ``clear_first``) the look takes the first drawn
         whatever its room."""
         if self.params.pick != "random" or self.embodiment.hand_kind not in FINGER_FOOTPRINT_M:
             chosen = self._choose(objects, rng)
             self.others = [c for c in objects if c is not chosen]
             return chosen, (self._best_approach(chosen, tick, rng) if chosen.approaches else None)
-        first = None
+        tried = []
         order = self._avoided_last(objects, rng.permutation(len(objects)))
         if not prefer_room:
             order = order[:1]  # this look takes the first drawn, room or not
@@ -418,11 +485,16 @@ class DetectObjects(_Asking):
             chosen = objects[int(i)]
             self.others = [c for c in objects if c is not chosen]
             grasp = self._best_approach(chosen, tick, rng) if chosen.approaches else None
-            if first is None:
-                first = (chosen, grasp, self.others, self.preshape)
-            if grasp is not None and self._clearance_score(grasp, self._footprint(self.preshape)) >= -1e-12:
+            tried.append((chosen, grasp, self.others, self.preshape))
+            if grasp is not None and self._clearance_score(grasp, self._footprint(self.preshape)) >= -1e-12 \
+                    and not self._too_long(chosen, grasp):
                 return chosen, grasp
-        chosen, grasp, self.others, self.preshape = first
+        # none has room: a push out of a corner or off a wall, where its path is clear, before a blind grasp
+        # (over the bus, Dec. 2026: a toy hammer by a wall waited there while 12 grasps failed around it)
+        for chosen, grasp, self.others, self.preshape in tried:
+            if self._pushable(chosen, grasp):
+                return chosen, grasp
+        chosen, grasp, self.others, self.preshape = tried[0]
         return chosen, grasp
 
     def avoided(self) -> list[tuple[float, ...]]:
