@@ -41,7 +41,8 @@ INPUTS = ["--input", f"object_approach={json.dumps(A)}", "--input", f"place_appr
 
 
 class FakeExecutor:
-    """An executor's queryables, answering from a script: {primitive: deque of (event, delay_s[, outputs])}.
+    """An executor's queryables, answering from a script: {primitive: deque of (event, delay_s[, outputs])}
+    (``delay_s`` a threading.Event: it runs until the test sets it).
 
     Its ``approach_vector`` is the scripted fake perceptual primitive of the empty_box test."""
 
@@ -80,8 +81,14 @@ class FakeExecutor:
         )
         threading.Thread(target=self._finish, args=(req, event, delay, *outputs), daemon=True).start()
 
-    def _finish(self, req: RunRequest, event: str, delay: float, outputs: dict | None = None) -> None:
-        if self.cancelled.wait(delay):
+    def _finish(self, req: RunRequest, event: str, delay: float | threading.Event,
+                outputs: dict | None = None) -> None:
+        if isinstance(delay, threading.Event):  # a gate: runs until the test opens it (or a cancel)
+            while not (delay.wait(0.01) or self.cancelled.is_set() or self.closed.is_set()):
+                pass
+            if self.cancelled.is_set():
+                event = "preempted"
+        elif self.cancelled.wait(delay):
             event = "preempted"
         result = PrimitiveResult(
             stamp_ns=0,
@@ -331,13 +338,15 @@ def test_a_plan_with_two_roles_runs_each_node_on_its_embodiment(cell):
         inputs = ["--input", f"p={json.dumps(A)}"]
         unbound = mp(endpoint, "submit", str(path), "--embodiment", "holder=torso/left", *inputs)
         assert unbound.returncode != 0 and "roles.turner: role 'turner' is not bound" in unbound.stdout
-        left.script["grasp"] = deque([("success", 2.0)])
+        hold = threading.Event()  # the grasp runs until the busy submit is answered (a loaded machine's
+        left.script["grasp"] = deque([("success", hold)])  # CLI start outlasted a 2 s grasp, 44 min suite)
         started = mp(endpoint, "submit", str(path), "--embodiment", "holder=torso/left",
                      "--embodiment", "turner=torso/right", *inputs)
         assert started.returncode == 0, started.stdout + started.stderr
         plan_id = started.stdout.split()[1]
         busy = mp(endpoint, "submit", "plans/pick_and_place.yaml", "--embodiment", "torso/left", *INPUTS)
         assert busy.returncode != 0 and f"torso/left is busy: plan {plan_id}" in busy.stdout
+        hold.set()
         plans = _plans_after(endpoint, plan_id)
         assert (plans[plan_id]["status"], plans[plan_id]["outcome"]) == ("done", "success"), plans[plan_id]
         assert plans[plan_id]["embodiment"] == "holder=torso/left,turner=torso/right"

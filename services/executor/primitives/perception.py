@@ -320,10 +320,10 @@ class DetectObjects(_Asking):
     region's edge (a tennis ball in a corner of the box: 16 grasps of 16 came down on the wall's top, Dec.
     2026) or closes along a length the open hand cannot span (:meth:`_cornered`), and the push's path is
     clear of the other objects (:meth:`_push_clear`); a look where no object has room takes such a push
-    before a grasp with no room -- ``found``'s outputs, and ``push_approach`` (hand pose (7,), hand x toward the
-    region's middle, the hook's pressing finger :data:`PUSH_CLEARANCE_M` over the object's top centre),
-    ``push_above`` (it raised by ``above_m``) and ``push_target`` (3,) (the hand
-    ``push_m`` further toward the middle): a slide from there rolls or slides the object out.
+    before a grasp with no room -- ``found``'s outputs, and ``push_approach`` (hand pose (7,), hand x
+    toward the region's middle, the hook's pressing finger :data:`PUSH_CLEARANCE_M` over the object's top
+    centre), ``push_above`` (it raised by ``above_m``) and ``push_target`` (3,) (the hand ``push_m``
+    further toward the middle): a slide from there rolls or slides the object out.
     """
 
     name = "detect_objects"
