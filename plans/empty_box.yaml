@@ -64,7 +64,7 @@ nodes:
   - id: lift_off
     primitive: explore  # a guarded move straight up, out of the press
     params: {direction: [0, 0, 1], velocity_m_s: 0.02, max_distance_m: 0.05, force_threshold_n: 50.0,
-             tactile_threshold_n: 50.0}
+             tactile_threshold_n: 50.0, tactile_from_start: true}
     on: {default: let_go}
   - id: take_out
     task: pick_and_place
@@ -93,11 +93,13 @@ nodes:
     params: {timeout_s: 10.0}
     on: {default: back_off}
   # (its force threshold well over what the 5 cm/s start reads on the wrist, ~3 N: it stops only on a real
-  # collision, and a hand left within the planner's clearance of a wall or the table gets clear of it first)
+  # collision, and a hand left within the planner's clearance of a wall or the table gets clear of it first;
+  # the pads count from their start: F2 reading 94 N after a hold lost, the move up stopped where it began
+  # and the ways out after it met 50 and 75 N, ending the run with 2 objects left, Dec. 21)
   - id: back_off
     primitive: explore  # a guarded move straight up
     params: {direction: [0, 0, 1], velocity_m_s: 0.05, max_distance_m: 0.15, force_threshold_n: 20.0,
-             tactile_threshold_n: 50.0}
+             tactile_threshold_n: 50.0, tactile_from_start: true}
     on: {no_contact: out_of_view, default: out_of_view}
   # by the pose high over the object, where the hand clears the walls
   - id: out_of_view

@@ -146,6 +146,12 @@ def test_explore_finds_the_table_with_the_wrist(side):
     assert np.linalg.norm(cell.tick_of(side).arm.qd) < STOPPED_QD  # terminate stopped the arm
 
 
+#: The fingertip test presses on past the contact this far (m; the block slides, the pad reads ~0.5 N), and
+#: its moves away from the block count a tactile contact over this (N).
+PRESS_M = 0.005
+TOUCH_N = 0.25
+
+
 def test_explore_says_a_fingertip_touched():
     """Fingers straddling the block, the hand moves sideways: the pad of the finger behind meets it first."""
     cell = InProcessCell("grasp_wood_block")
@@ -163,6 +169,22 @@ def test_explore_says_a_fingertip_touched():
     # the pad touched the block's face, 30 mm from its centre, in the block's lower half
     assert abs(np.linalg.norm(point[:2] - centre[:2]) - 0.03) < 0.01
     assert centre[2] < point[2] < centre[2] + 0.045
+    # pressed on the block, a move away with ``tactile_from_start`` is no contact at its start; without, it
+    # stops where it begins (a back-off with F2 pressed at 94 N, Dec. 21)
+    press = registry("right").create("explore", {"direction": [1.0, 0.0, 0.0], "frame": "hand",
+                                                  "velocity_m_s": 0.002, "max_distance_m": PRESS_M,
+                                                  "tactile_threshold_n": 50.0, "timeout_s": 20.0},
+                                     cell.embodiment("right"))
+    assert cell.run("right", press).outcome.event == "no_contact"  # 5 mm on: the pad pressed, the block slid
+    pressed = next(f.force_n for f in cell.tick_of("right").hand.fingers if f.name == "f3")
+    assert pressed > 1.5 * TOUCH_N, pressed
+    away = {"direction": [-1.0, 0.0, 0.0], "frame": "hand", "velocity_m_s": 0.005, "max_distance_m": 0.01,
+            "tactile_threshold_n": TOUCH_N, "timeout_s": 20.0}
+    stuck = cell.run("right", registry("right").create("explore", away, cell.embodiment("right"))).outcome
+    assert stuck.event == "contact" and stuck.measurements["distance_m"] < 0.001, stuck
+    freed = cell.run("right", registry("right").create("explore", {**away, "tactile_from_start": True},
+                                                       cell.embodiment("right"))).outcome
+    assert freed.event == "no_contact", freed
 
 
 # ------------------------------------------------------------------ place

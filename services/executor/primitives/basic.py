@@ -200,6 +200,10 @@ class ExploreParams:
     velocity_m_s: float = param(0.01, unit="m/s", lo=0.0005, hi=0.1, doc="speed along `direction`")
     max_distance_m: float = param(0.3, unit="m", lo=0.001, hi=2.0, doc="MAX_DISTANCE before `no_contact`")
     tare: bool = param(True, doc="re-zero the wrist wrench before moving")
+    tactile_from_start: bool = param(
+        False, doc="count a pad's force from its reading at the start, as `tare` does the wrist's: a finger "
+                   "already pressed when a move away begins is no contact (a back-off out of a failed grasp "
+                   "with F2 reading 94 N stopped where it began, Dec. 21)")
 
     def validate(self) -> None:
         check_vector(self.direction, "direction")
@@ -226,9 +230,15 @@ class Explore(ServoPrimitive):
         p = self.params
         self.direction = unit(p.direction, "direction")
         self.wrist = Measure.FORCE_NORM >= p.force_threshold_n
-        self.touch = {f: Measure.finger_force(f) >= p.tactile_threshold_n for f in self.embodiment.fingers}
+        self.touch = {f: Measure.finger_force(f) >= p.tactile_threshold_n + self._pressed(tick, f)
+                      for f in self.embodiment.fingers}
         self.phase = "moving"
         return self._move()
+
+    def _pressed(self, tick: Tick, finger: str) -> float:
+        """The pad force (N) a tactile contact is counted from: its reading now with
+        ``tactile_from_start``, else 0."""
+        return Measure.finger_force(finger)(tick) if self.params.tactile_from_start else 0.0
 
     def _move(self) -> Commands:
         v = self.direction * self.params.velocity_m_s
