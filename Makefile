@@ -18,14 +18,20 @@ $(STAMP): pyproject.toml requirements.lock deploy/system-packages.txt
 	$(VENV)/bin/pip install -q --no-deps -e .
 	@touch $(STAMP)
 
+# Two workers, a file each at a time, as test-slow (TEST_WORKERS=0: one by one): 27 min serial, Dec. 22
+TEST_WORKERS ?= 2
 test: setup
-	$(VENV)/bin/pytest -q -m "not slow"
+	$(VENV)/bin/pytest -q -m "not slow" $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
 
 # Two workers, a file each at a time (a file's module fixtures run once): the suites over the bus wait on
 # its lockstep more than they compute, so two share the two cores (SLOW_WORKERS=0 runs them one by one)
 SLOW_WORKERS ?= 2
 test-slow: setup
-	$(VENV)/bin/pytest -q -m "slow and not unstable" $(if $(filter 0,$(SLOW_WORKERS)),,-n $(SLOW_WORKERS) --dist loadfile)
+	$(VENV)/bin/pytest -q -m "slow and not unstable and not long" $(if $(filter 0,$(SLOW_WORKERS)),,-n $(SLOW_WORKERS) --dist loadfile)
+
+# End-to-end runs over the bus whose parts other tests cover, too long for CI (about 35 min on 2 workers)
+test-long: setup
+	$(VENV)/bin/pytest -q -m "long and not unstable" $(if $(filter 0,$(SLOW_WORKERS)),,-n $(SLOW_WORKERS) --dist loadfile)
 
 # Known-unstable tests (each says why): run them by hand while their cause is found.
 test-unstable: setup

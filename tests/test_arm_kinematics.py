@@ -157,6 +157,7 @@ def _loops(kin: ArmKinematics, q: np.ndarray, n: int, dt: float = 0.004) -> np.n
     return q
 
 
+@pytest.mark.slow  # ~16 s of wall time here: `make test` kept under 15 min
 def test_the_elbow_stays_near_its_rest_posture_over_closed_hand_loops(arm):
     """The least-squares solution is not integrable: without the null-space pull the joints drift a loop
     after loop (0.05 rad in 20 here); with it they stay within 0.02 rad of the rest posture."""

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tests.bench import bench_primitives, run_all
 
 
+@pytest.mark.slow  # ~66 s of wall time here: `make test` kept under 15 min
 def test_grasp_vs_naive_part_runs_with_one_approach():
     out = bench_primitives.grasp_success_rates(n=1)
     what = "grasp_cylinder"

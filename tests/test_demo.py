@@ -36,8 +36,8 @@ SEED, MIN_REMOVED = 1, 1
 #: Wall seconds for one demo run (lockstep on two shared cores: 7 to 13 minutes measured).
 DEMO_TIMEOUT_S = 3000
 #: Looks allowed the CI's demo run (16 took 22 min of the slow suite, 12 took 12 min, Dec. 20; the test
-#: asks for objects out, not for an empty box).
-CI_ATTEMPTS = 6
+#: asks for objects out, not for an empty box; 6 took 25 min of CI, Dec. 22).
+CI_ATTEMPTS = 3
 HAND_QUAT = (0.0, 1.0, 0.0, 0.0)  # pointing down, hand x along base x
 POSE_TOL_M = 1e-9
 UNIT_TOL = 1e-9

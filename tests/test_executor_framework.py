@@ -81,6 +81,7 @@ def test_registry_names_the_valid_primitives():
     assert prim.common == CommonParams(timeout_s=5.0) and prim.params.force_threshold_n == 2.5
 
 
+@pytest.mark.slow  # ~53 s of wall time here: `make test` kept under 15 min
 def test_harness_runs_a_primitive_against_the_real_cell():
     from services.executor.harness import InProcessCell
 

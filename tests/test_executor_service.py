@@ -171,6 +171,7 @@ def test_mp_primitives_lists_the_vocabulary(cell):
     assert bad.returncode == 2 and "not one of torso/right, torso/left" in bad.stderr
 
 
+@pytest.mark.slow  # ~34 s of wall time here: `make test` kept under 15 min
 def test_mp_run_explore_ends_in_contact(cell):
     endpoint, session, _ = cell
     out = mp(endpoint, "run", "explore", "--embodiment", EMBODIMENT,

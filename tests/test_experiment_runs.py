@@ -22,8 +22,8 @@ from tests.zenoh_helpers import ROOT
 pytestmark = pytest.mark.slow
 
 RUN_TIMEOUT_S = 1800
-#: Looks of the vision run (``--looks``).
-CI_LOOKS = 3
+#: Looks of the vision run (``--looks``; 3 took 13 min of CI, Dec. 22: one judges and counts as well).
+CI_LOOKS = 1
 
 
 def mp(*args: str, timeout: float = RUN_TIMEOUT_S) -> subprocess.CompletedProcess:

@@ -324,6 +324,7 @@ def test_transport_moves_the_hand_20_cm():
         < TRANSPORT_ANG_TOL_RAD
 
 
+@pytest.mark.slow  # ~18 s of wall time here: `make test` kept under 15 min
 def test_explore_finds_the_table_and_place_stops_on_it():
     c = InProcessCell("empty", cell="panda")
     voc = vocabulary.build(c.embodiment(SIDE))
@@ -364,6 +365,7 @@ SLIDE_MOVED_MIN_M = 0.10  # the block moved at least this much with it (the fing
 SLIDE_IN_BAND_MIN = 0.9  # share of the sliding samples with the wrist force in the band
 
 
+@pytest.mark.slow  # ~20 s of wall time here: `make test` kept under 15 min
 def test_slide_pushes_the_block_with_the_closed_gripper():
     c = InProcessCell("grasp_wood_block", cell="panda")
     before = np.array(c.world.truth().objects[0].pose[:3])

@@ -12,6 +12,7 @@ import copy
 import json
 import random
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -146,6 +147,7 @@ def _check(doc, inputs=None) -> list[str]:
     return [str(i) for i in issues]
 
 
+@pytest.mark.slow  # ~38 s of wall time here: `make test` kept under 15 min
 @settings(max_examples=2500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mutated())
 def test_a_malformed_task_is_refused_with_a_reason_never_a_crash(doc):

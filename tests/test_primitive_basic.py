@@ -126,6 +126,7 @@ def test_parameters_keep_the_chapters_defaults_and_refuse_bad_values():
 # ------------------------------------------------------------------ explore
 
 
+@pytest.mark.slow  # ~15 s each of wall time here: `make test` kept under 15 min
 @pytest.mark.parametrize("side", ["right", "left"])
 def test_explore_finds_the_table_with_the_wrist(side):
     cell = InProcessCell("empty")
@@ -152,6 +153,7 @@ PRESS_M = 0.005
 TOUCH_N = 0.25
 
 
+@pytest.mark.slow  # ~34 s of wall time here: `make test` kept under 15 min
 def test_explore_says_a_fingertip_touched():
     """Fingers straddling the block, the hand moves sideways: the pad of the finger behind meets it first."""
     cell = InProcessCell("grasp_wood_block")

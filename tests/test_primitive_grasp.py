@@ -151,6 +151,7 @@ def test_non_finite_wrench_fails_with_a_named_reason():
 # ------------------------------------------------------------------ behaviour
 
 
+@pytest.mark.slow  # ~94 s of wall time here: `make test` kept under 15 min
 def test_top_grasp_of_the_cylinder_lifts_it():
     cell, run = run_grasp("grasp_cylinder")
     assert run.outcome.event == "success", run.outcome
@@ -160,6 +161,7 @@ def test_top_grasp_of_the_cylinder_lifts_it():
     assert rose > ROSE_MIN_M and rel < HELD_REL_TOL_M, (rel, rose)
 
 
+@pytest.mark.slow  # ~80 s of wall time here: `make test` kept under 15 min
 def test_off_axis_approach_is_aligned():
     cell, run = run_grasp("grasp_cylinder", offset_m=OFFSET_M)
     assert run.outcome.event == "success", run.outcome
@@ -233,6 +235,7 @@ def test_no_object_is_no_contact():
     assert run.outcome.measurements["travel_m"] >= 0.05 - 0.002
 
 
+@pytest.mark.slow  # ~102 s of wall time here: `make test` kept under 15 min
 def test_the_default_preshape_undoes_what_an_earlier_primitive_left():
     # an unscrew leaves the Barrett in its pinch (F1 and F2 opposed, F3 idle); a plan's grasp with
     # PREGRASP_TYPE "default" turns the spread back to the hand's own cylindrical before it closes: two

@@ -432,6 +432,7 @@ def test_a_non_finite_arm_state_stops_it_with_the_field_named():
     assert outcome.event == "failure" and "ArmState.wrench is not finite" in outcome.message
 
 
+@pytest.mark.slow  # ~61 s of wall time here: `make test` kept under 15 min
 def test_a_plan_out_of_a_local_minimum_keeps_the_velocity_limit():
     """With limits the field runs the leg; stuck at a box, the plan goes with joint bounds that keep them."""
     limit = 0.04
@@ -459,6 +460,7 @@ LET_GO_S = 0.2  # the hand opens this far into the leg (s)
 LOST_WITHIN_S = 0.6  # object_lost this soon after: the fingers part (~0.2 s), then HOLD_LOST_S (0.3 s)
 
 
+@pytest.mark.slow  # ~87 s of wall time here: `make test` kept under 15 min
 def test_a_carry_that_loses_its_object_ends_in_object_lost():
     from common.messages import HandCommand
     from services.executor.primitive import CommonParams, make_params

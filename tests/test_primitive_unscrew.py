@@ -202,7 +202,8 @@ def test_pinching_nothing_is_cap_lost_on_both_hands(side):
 # ------------------------------------------------------------------ unscrewing
 
 
-@pytest.mark.parametrize("side", ["right", "left"])
+@pytest.mark.slow  # ~78 s a side here: `make test` kept under 15 min (the left `long`)
+@pytest.mark.parametrize("side", ["right", pytest.param("left", marks=pytest.mark.long)])
 def test_unscrews_the_cap_of_bottle_2_in_wide_twists(side):
     """The quick run: 60 deg twists (half as many as the chapter's 30 deg, the same control law)."""
     cell = welded_cell("bottle_2")
@@ -219,7 +220,9 @@ def test_unscrews_the_cap_of_bottle_2_in_wide_twists(side):
 
 #: Each bottle on one hand, both hands in all (the six pairs took 10 min of CI, Dec. 20; both hands unscrew
 #: bottle 2 in the fast suite, and the right hand bottle 1 over Zenoh).
-BOTTLE_SIDES = [("bottle_1", "right"), ("bottle_2", "left"), ("bottle_5", "left")]
+#: (bottles 1 and 2 here are `long`: 100 s each in CI on Dec. 22, each unscrewed by other slow tests)
+BOTTLE_SIDES = [pytest.param("bottle_1", "right", marks=pytest.mark.long),
+                pytest.param("bottle_2", "left", marks=pytest.mark.long), ("bottle_5", "left")]
 
 
 @pytest.mark.slow

@@ -533,6 +533,8 @@ UNSTABLE_BOTTLE_2 = pytest.mark.unstable
 
 #: Bottle 5 is unscrewed in process on the left hand (tests/test_primitive_unscrew.py); over Zenoh it
 #: added 3 min to CI.
+# (329 s in CI on Dec. 22: the unscrew over the bus runs in tests/test_experiment_runs.py)
+@pytest.mark.long
 @pytest.mark.parametrize("bottle", ["held_bottle_1",
                                     pytest.param("held_bottle_2", marks=UNSTABLE_BOTTLE_2)])
 def test_unscrew_removes_the_cap(cell, bottle):
@@ -593,5 +595,6 @@ def pick_and_place_a_to_b(cell: Cell) -> None:
     assert abs(b[2] - a[2]) < 0.005, "the cylinder stands on the table"
 
 
+@pytest.mark.long  # 351 s in CI on Dec. 22: the same plan runs over the bus on the left arm and the panda
 def test_the_pick_and_place_plan_moves_the_cylinder_from_a_to_b(cell):
     pick_and_place_a_to_b(cell)
