@@ -18,20 +18,24 @@ $(STAMP): pyproject.toml requirements.lock deploy/system-packages.txt
 	$(VENV)/bin/pip install -q --no-deps -e .
 	@touch $(STAMP)
 
-# Two workers, a file each at a time, as test-slow (TEST_WORKERS=0: one by one): 27 min serial, Dec. 22
+# pytest's flags for $(1) workers, a file each at a time (a file's module fixtures run once); 0: one by one
+workers = $(if $(filter 0,$(1)),,-n $(1) --dist loadfile)
+
+# Two workers, as test-slow (TEST_WORKERS=0: one by one): 27 min serial, 8 min on two, Dec. 22
 TEST_WORKERS ?= 2
 test: setup
-	$(VENV)/bin/pytest -q -m "not slow" $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
+	$(VENV)/bin/pytest -q -m "not slow" $(call workers,$(TEST_WORKERS))
 
-# Two workers, a file each at a time (a file's module fixtures run once): the suites over the bus wait on
-# its lockstep more than they compute, so two share the two cores (SLOW_WORKERS=0 runs them one by one)
+# Two workers: the suites over the bus wait on its lockstep more than they compute, so two share the two
+# cores (SLOW_WORKERS=0 runs them one by one)
 SLOW_WORKERS ?= 2
 test-slow: setup
-	$(VENV)/bin/pytest -q -m "slow and not unstable and not long" $(if $(filter 0,$(SLOW_WORKERS)),,-n $(SLOW_WORKERS) --dist loadfile)
+	$(VENV)/bin/pytest -q -m "slow and not unstable and not long" $(call workers,$(SLOW_WORKERS))
 
-# End-to-end runs over the bus whose parts other tests cover, too long for CI (about 35 min on 2 workers)
+# End-to-end runs over the bus whose parts other tests cover, too long for CI (their runs in CI summed
+# 28 min, Dec. 22: about 14 min on two workers)
 test-long: setup
-	$(VENV)/bin/pytest -q -m "long and not unstable" $(if $(filter 0,$(SLOW_WORKERS)),,-n $(SLOW_WORKERS) --dist loadfile)
+	$(VENV)/bin/pytest -q -m "long and not unstable" $(call workers,$(SLOW_WORKERS))
 
 # Known-unstable tests (each says why): run them by hand while their cause is found.
 test-unstable: setup

@@ -218,9 +218,9 @@ def test_unscrews_the_cap_of_bottle_2_in_wide_twists(side):
     print(f"{side}: {out.outputs['twist_moves']} twists, {out.measurements['elapsed_s']:.1f} s")
 
 
-#: Each bottle on one hand, both hands in all (the six pairs took 10 min of CI, Dec. 20; both hands unscrew
-#: bottle 2 in the fast suite, and the right hand bottle 1 over Zenoh).
-#: (bottles 1 and 2 here are `long`: 100 s each in CI on Dec. 22, each unscrewed by other slow tests)
+#: Each bottle on one hand, both hands in all (the six pairs took 10 min of CI, Dec. 20). Bottles 1 and 2
+#: here are `long` (100 s each in CI, Dec. 22): in CI the right hand unscrews bottle 2 in wide twists above
+#: and over the bus (tests/test_experiment_runs.py), bottle 1 in tests/test_unscrew_bottle.py.
 BOTTLE_SIDES = [pytest.param("bottle_1", "right", marks=pytest.mark.long),
                 pytest.param("bottle_2", "left", marks=pytest.mark.long), ("bottle_5", "left")]
 
