@@ -28,6 +28,7 @@ from services.executor.primitives.perception import (
     ACROSS_SLIDE_M,
     ACROSS_TURN_RAD,
     AVOID_RADIUS_M,
+    CARRY_BELOW_TOP_M,
     CLEAR_FIRST,
     CLOSE_ROOM_SLACK_M,
     CLOSE_SHIFT_GAP_M,
@@ -425,6 +426,40 @@ def test_a_cornered_object_is_pushed_only_along_a_clear_path(cell):
     assert {e for e, _ in events(low, push_m=0.2)} == {"found"}
     roomy = _cluster(0.5, -0.01, 0.8)  # in the middle: its grasp has room, taken before any push
     assert events(roomy) == {("found", (0.5, -0.01))}
+
+
+def _flat(x: float, y: float, top: float, yaw: float, length: float, width: float) -> ObjectCluster:
+    """A flat object's cluster (a sponge), its long side at ``yaw`` (rad), as perception gives it: the
+    eigenvectors as the footprint's axes, approaches across and along it."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    axes = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return dataclasses.replace(_cluster(x, y, top, yaw=yaw + math.pi / 2), axes=tuple(axes.ravel().tolist()),
+                               extent=(length, width, 0.025))
+
+
+def test_a_cornered_ball_pushes_a_flat_neighbour_ahead_of_it(cell):
+    """The jam of run 03 over the bus (Dec. 2026), as perception saw it: a tennis ball in the -x,-y corner and
+    a sponge 9.1 x 6.2 cm beside it, its long side at -28 deg, 7 mm off.  Every grasp of the sponge put F3 on
+    the ball, every grasp of the ball a finger on a wall, and the ball's push toward the middle met the
+    sponge: 24 looks, 3 of 5 out.  The sponge is flat beside the ball (its top CARRY_BELOW_TOP_M under the
+    ball's at least), and its own sweep is clear: every look pushes the ball, the sponge carried ahead.  A
+    neighbour as tall, one whose sweep meets a third object, or one pushed into a wall, is not carried."""
+    ball = dataclasses.replace(_cluster(0.387, -0.067, 0.827), extent=(0.063, 0.061, 0.03))
+    sponge = _flat(0.418, -0.004, 0.79, math.radians(-28.0), 0.091, 0.062)
+
+    def events(*others, push_m=0.08):
+        reply = DetectReply(stamp_ns=1, clusters=(ball, *others))
+        outs = [_detect(cell, _Port(reply, [k]), pick="random", push_cornered=True, clear_first=1.0,
+                        push_m=push_m, **BOX) for k in range(1, 7)]
+        return {(o.event, tuple(np.round(o.outputs["centroid"][:2], 3).tolist())) for o in outs}
+
+    assert events(sponge) == {("cornered", (0.387, -0.067))}
+    tall = dataclasses.replace(sponge, top_z=0.827 - CARRY_BELOW_TOP_M + 0.005)
+    assert {e for e, _ in events(tall)} == {"found"}
+    beyond = _cluster(0.5, 0.07, 0.8)  # where the sponge would be shoved to
+    assert "cornered" not in {e for e, _ in events(sponge, beyond)}
+    # pushed 20 cm, the sponge would be shoved past the +y wall (8 cm: its far corner 1 cm inside the region)
+    assert "cornered" not in {e for e, _ in events(sponge, push_m=0.2)}
 
 
 def test_rect_gap_is_the_separation_of_two_footprints():

@@ -112,6 +112,14 @@ PUSH_CLEARANCE_M = 0.008
 #: the other objects with them (:meth:`DetectObjects._push_clear`).
 HOOK_FOOTPRINT_M = {"barrett": (-0.049, 0.057, -0.035, 0.035)}
 HOOK_OVER_TOP_M = {"barrett": 0.023}
+#: A push may carry one other object ahead of the pushed one, when that one is flat beside it: its top this
+#: far under the pushed one's top at least (m; a tennis ball's middle stands 3.35 cm under its top, a
+#: sponge's top 3.7 cm under the ball's), and its own footprint, swept ``push_m`` the same way, keeps
+#: :data:`OTHERS_GAP_M` from the rest and :data:`FOOTPRINT_SLACK_M` within the region.  A ball in a corner
+#: and a sponge 7 mm from it jammed a run over the bus: every grasp of either had no room and no push was
+#: clear (3 of 5 out in 24 looks, Dec. 2026); the fingertip presses the ball with ~7 N, the sponge (20 g)
+#: slides at 0.2 N.
+CARRY_BELOW_TOP_M = 0.025
 
 #: How near (x, y, m) to ``avoid_position`` an object is taken last: a grasp's alignment moves the hand up
 #: to 3 cm (three 1 cm corrections in the box plan) from the approach.
@@ -454,13 +462,46 @@ class DetectObjects(_Asking):
         """Whether the push of ``cluster`` keeps :data:`OTHERS_GAP_M` from the other objects' footprints
         along its paths (:meth:`_push_paths`).  In a box of five, a push with no such check shoved the
         object into the others, three times in a run, the hand stuck at 124 N after the third (over the
-        bus, Dec. 2026); pushing only the last object left others by a wall to fail 12 grasps running."""
+        bus, Dec. 2026); pushing only the last object left others by a wall to fail 12 grasps running.  One
+        flat object the pushed one meets may be carried ahead of it (:data:`CARRY_BELOW_TOP_M`,
+        :meth:`_carry_clear`)."""
+        carried = []
         for other in self.others:
             rect = footprint_rect(other)
-            for path, under in self._push_paths(cluster):
+            for i, (path, under) in enumerate(self._push_paths(cluster)):
                 if float(other.top_z) > under and rect_gap(path, rect) < OTHERS_GAP_M - 1e-12:
+                    if i == 0 and self._carriable(cluster, other):  # met by the pushed object, not the hand
+                        carried.append(other)
+                        continue
                     return False
-        return True
+        carried = list({id(c): c for c in carried}.values())
+        return len(carried) <= 1 and all(self._carry_clear(cluster, c) for c in carried)
+
+    def _carriable(self, cluster: ObjectCluster, other: ObjectCluster) -> bool:
+        """Whether the push of ``cluster`` may carry ``other`` ahead of it: one object, flat beside it
+        (:data:`CARRY_BELOW_TOP_M`)."""
+        return _alone(other) and float(other.top_z) <= float(cluster.top_z) - CARRY_BELOW_TOP_M
+
+    def _carry_clear(self, cluster: ObjectCluster, carried: ObjectCluster) -> bool:
+        """Whether ``carried``'s footprint swept ``push_m`` along the push of ``cluster`` keeps
+        :data:`OTHERS_GAP_M` from every object but those two and stays within the region but for
+        :data:`FOOTPRINT_SLACK_M` (pushed into a wall or a third object, the two would jam the hand)."""
+        d = self._push_frame(cluster)[0]
+        along = self.params.push_m
+        frame = np.column_stack([d, [-d[1], d[0]]])
+        centre, sides, half = footprint_rect(carried)
+        reach = np.abs(frame.T @ sides) @ half
+        swept = (centre + d * along / 2, frame, np.array([reach[0] + along / 2, reach[1]]))
+        for other in self.others:
+            if other is not carried and rect_gap(swept, footprint_rect(other)) < OTHERS_GAP_M - 1e-12:
+                return False
+        # the region is convex: the footprint's corners where the push starts and ends bound the sweep
+        signs = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
+        start = centre + (signs * half) @ sides.T  # (4, 2)
+        corners = np.vstack([start, start + d * along])
+        low = np.asarray(self.params.bounds_min[:2]) - FOOTPRINT_SLACK_M
+        high = np.asarray(self.params.bounds_max[:2]) + FOOTPRINT_SLACK_M
+        return bool(np.all(corners >= low - 1e-12) and np.all(corners <= high + 1e-12))
 
     def _choose_graspable(self, objects: list[ObjectCluster], tick: Tick, rng: np.random.Generator,
                           prefer_room: bool = True) -> tuple[ObjectCluster, tuple[float, ...] | None]:
