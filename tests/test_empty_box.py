@@ -409,6 +409,7 @@ def test_a_cornered_object_is_pushed_only_along_a_clear_path(cell):
 
     def events(other, **kw):
         reply = DetectReply(stamp_ns=1, clusters=(ball, other))
+        kw.setdefault("push_min_m", kw.get("push_m", 0.08))  # one length: the shorter push is tested below
         outs = [_detect(cell, _Port(reply, [k]), pick="random", push_cornered=True, clear_first=1.0,
                         **{**BOX, **kw}) for k in range(1, 9)]
         return {(o.event, tuple(np.round(o.outputs["centroid"][:2], 3).tolist())) for o in outs}
@@ -450,7 +451,7 @@ def test_a_cornered_ball_pushes_a_flat_neighbour_ahead_of_it(cell):
     def events(*others, push_m=0.08):
         reply = DetectReply(stamp_ns=1, clusters=(ball, *others))
         outs = [_detect(cell, _Port(reply, [k]), pick="random", push_cornered=True, clear_first=1.0,
-                        push_m=push_m, **BOX) for k in range(1, 7)]
+                        push_m=push_m, push_min_m=push_m, **BOX) for k in range(1, 7)]
         return {(o.event, tuple(np.round(o.outputs["centroid"][:2], 3).tolist())) for o in outs}
 
     assert events(sponge) == {("cornered", (0.387, -0.067))}
@@ -460,6 +461,35 @@ def test_a_cornered_ball_pushes_a_flat_neighbour_ahead_of_it(cell):
     assert "cornered" not in {e for e, _ in events(sponge, beyond)}
     # pushed 20 cm, the sponge would be shoved past the +y wall (8 cm: its far corner 1 cm inside the region)
     assert "cornered" not in {e for e, _ in events(sponge, push_m=0.2)}
+
+
+def test_a_push_not_clear_at_its_length_is_tried_shorter(cell):
+    """The same jam over the bus on d7fd7a0 (Dec. 22) with a third object left, a flat one 12 x 6.6 cm by the
+    +y wall (0.574, 0.077): the ball's push carrying the sponge 8 cm would shove the sponge into it, so the
+    look said ``found`` and 20 grasps of the ball and the sponge closed on nothing.  Not clear at ``push_m``,
+    the push is tried ``push_min_m`` long: the ball pushed 4 cm, the sponge carried.  With no shorter length
+    (``push_min_m`` as long), or a third object the shorter push meets too, no push."""
+    ball = dataclasses.replace(_cluster(0.387, -0.067, 0.827), extent=(0.063, 0.061, 0.03))
+    sponge = _flat(0.416, -0.006, 0.79, math.radians(-28.0), 0.091, 0.062)
+    third = _flat(0.574, 0.077, 0.83, 0.0, 0.12, 0.066)
+
+    def outs(*others, **kw):
+        reply = DetectReply(stamp_ns=1, clusters=(ball, sponge, *others))
+        return [_detect(cell, _Port(reply, [k]), pick="random", push_cornered=True, clear_first=1.0,
+                        **{**BOX, **kw}) for k in range(1, 7)]
+
+    pushed = [o for o in outs(third, push_m=0.08, push_min_m=0.04) if o.event == "cornered"]
+    balls = [o for o in pushed if np.allclose(o.outputs["centroid"][:2], (0.387, -0.067))]
+    assert balls, "the ball in the corner was never pushed"
+    for o in balls:
+        travel = np.subtract(o.outputs["push_target"][:2], o.outputs["push_approach"][:2])
+        assert np.linalg.norm(travel) == pytest.approx(0.04, abs=POSE_TOL_M)
+        assert "0.04 m" in o.message
+    assert "cornered" not in {o.event for o in outs(third, push_m=0.08, push_min_m=0.08)}
+    # at the sponge's middle 4.5 cm along the push: met by the sponge's 4 cm sweep, and by the 8 cm one
+    near = _flat(0.416 + 0.861 * 0.095, -0.006 + 0.51 * 0.095, 0.83, 0.0, 0.05, 0.05)
+    assert all(not np.allclose(o.outputs["centroid"][:2], (0.387, -0.067))
+               for o in outs(near, push_m=0.08, push_min_m=0.04) if o.event == "cornered")
 
 
 def test_rect_gap_is_the_separation_of_two_footprints():

@@ -120,6 +120,11 @@ HOOK_OVER_TOP_M = {"barrett": 0.023}
 #: clear (3 of 5 out in 24 looks, Dec. 2026); the fingertip presses the ball with ~7 N, the sponge (20 g)
 #: slides at 0.2 N.
 CARRY_BELOW_TOP_M = 0.025
+#: A push whose path is not clear at its full length is tried this long, m (``push_min_m``'s default): the
+#: ball of that jam, its push carrying the sponge 8 cm, would have shoved it into a third object by the
+#: other wall; 4 cm, the ball rolls 2 cm off the corner (over the bus, 20 grasps closed on nothing in the
+#: same jam with a third object left, Dec. 22).
+PUSH_MIN_M = 0.04
 
 #: How near (x, y, m) to ``avoid_position`` an object is taken last: a grasp's alignment moves the hand up
 #: to 3 cm (three 1 cm corrections in the box plan) from the approach.
@@ -301,6 +306,9 @@ class DetectObjectsParams:
     push_m: float = param(0.08, unit="m", lo=0.01, hi=0.3,
                           doc="how far the push's hand travels toward the region's middle (a ball rolled by "
                               "a fingertip on its top moves half as far)")
+    push_min_m: float = param(PUSH_MIN_M, unit="m", lo=0.01, hi=0.3,
+                              doc="a push whose path is not clear at push_m is tried this long (when "
+                                  "shorter), to get the object off the wall before the others meet it")
     avoid_position: tuple[float, ...] | None = param(
         None, unit="m", length=3, lo=-5.0, hi=5.0,
         doc="a random pick takes an object this near (`avoid_radius_m`, in x, y) last: where the last grasp "
@@ -331,7 +339,8 @@ class DetectObjects(_Asking):
     before a grasp with no room -- ``found``'s outputs, and ``push_approach`` (hand pose (7,), hand x
     toward the region's middle, the hook's pressing finger :data:`PUSH_CLEARANCE_M` over the object's top
     centre), ``push_above`` (it raised by ``above_m``) and ``push_target`` (3,) (the hand ``push_m``
-    further toward the middle): a slide from there rolls or slides the object out.
+    further toward the middle, ``push_min_m`` where only that is clear): a slide from there rolls or slides
+    the object out.
     """
 
     name = "detect_objects"
@@ -380,18 +389,22 @@ class DetectObjects(_Asking):
                    "avoided": self.avoided()}
         where = f"the {self.params.pick} at {np.round(chosen.centroid, 3).tolist()}"
         measurements = {"count": float(len(objects)), "n_points": float(chosen.n_points)}
-        if self._pushable(chosen, grasp):
+        if (along := self._pushable(chosen, grasp)) is not None:
             return Outcome("cornered", f"{len(objects)} object(s); {where}: no approach takes it by the "
-                                       "walls: push it toward the middle",
-                           measurements=measurements, outputs={**outputs, **self._push(chosen)})
+                                       f"walls: push it {along:.2f} m toward the middle",
+                           measurements=measurements, outputs={**outputs, **self._push(chosen, along)})
         return Outcome("found", f"{len(objects)} object(s); {where}", measurements=measurements,
                        outputs=outputs)
 
-    def _pushable(self, cluster: ObjectCluster, grasp: tuple[float, ...] | None) -> bool:
-        """Whether ``push_cornered`` says ``cornered`` for ``cluster`` and its ``grasp``: it is
-        :meth:`_cornered` and the push's path is clear (:meth:`_push_clear`)."""
-        return (self.params.push_cornered and grasp is not None and self._cornered(cluster, grasp)
-                and self._push_clear(cluster))
+    def _pushable(self, cluster: ObjectCluster, grasp: tuple[float, ...] | None) -> float | None:
+        """How far (m) the hand pushes ``cluster`` when ``push_cornered`` says ``cornered`` for it and its
+        ``grasp``: it is :meth:`_cornered` and the push's path is clear (:meth:`_push_clear`) at ``push_m``,
+        else at ``push_min_m``; None: no push."""
+        p = self.params
+        if not (p.push_cornered and grasp is not None and self._cornered(cluster, grasp)):
+            return None
+        lengths = [p.push_m] + ([p.push_min_m] if p.push_min_m < p.push_m else [])
+        return next((along for along in lengths if self._push_clear(cluster, along)), None)
 
     def _cornered(self, cluster: ObjectCluster, grasp: tuple[float, ...]) -> bool:
         """Whether a push should come before the grasp: the hand kind has a hook finger, ``cluster`` is one
@@ -431,22 +444,21 @@ class DetectObjects(_Asking):
         hand = top - rot @ np.array([x_off, 0.0, 0.0]) + [0.0, 0.0, depth + PUSH_CLEARANCE_M]
         return d, rot, hand
 
-    def _push(self, cluster: ObjectCluster) -> dict:
-        """The push's outputs (see the class): :meth:`_push_frame`, the target ``push_m`` further."""
+    def _push(self, cluster: ObjectCluster, along: float) -> dict:
+        """The push's outputs (see the class): :meth:`_push_frame`, the target ``along`` (m) further."""
         d, rot, hand = self._push_frame(cluster)
-        target = hand + self.params.push_m * np.array([d[0], d[1], 0.0])
+        target = hand + along * np.array([d[0], d[1], 0.0])
         return {"push_approach": _pose(hand, rot),
                 "push_above": _pose(hand + [0.0, 0.0, self.params.above_m], rot),
                 "push_target": tuple(float(v) for v in target)}
 
-    def _push_paths(self, cluster: ObjectCluster) -> list[tuple[tuple, float]]:
+    def _push_paths(self, cluster: ObjectCluster, along: float) -> list[tuple[tuple, float]]:
         """What the push sweeps, as :func:`footprint_rect` rectangles with the height (base z, m) under which
-        an object does not meet it: the object's footprint moved ``push_m`` toward the middle (every other
-        object meets it), and the hook's other fingers (:data:`HOOK_FOOTPRINT_M`) moved as far (an object
-        lower than the pushed one's top plus :data:`HOOK_OVER_TOP_M` passes under them)."""
+        an object does not meet it: the object's footprint moved ``along`` (m) toward the middle (every
+        other object meets it), and the hook's other fingers (:data:`HOOK_FOOTPRINT_M`) moved as far (an
+        object lower than the pushed one's top plus :data:`HOOK_OVER_TOP_M` passes under them)."""
         kind = self.embodiment.hand_kind
         d, rot, hand = self._push_frame(cluster)
-        along = self.params.push_m
         frame = np.column_stack([d, [-d[1], d[0]]])
         centre, sides, half = footprint_rect(cluster)
         reach = np.abs(frame.T @ sides) @ half
@@ -458,36 +470,35 @@ class DetectObjects(_Asking):
             paths.append((hook, float(cluster.top_z) + HOOK_OVER_TOP_M[kind]))
         return paths
 
-    def _push_clear(self, cluster: ObjectCluster) -> bool:
-        """Whether the push of ``cluster`` keeps :data:`OTHERS_GAP_M` from the other objects' footprints
-        along its paths (:meth:`_push_paths`).  In a box of five, a push with no such check shoved the
-        object into the others, three times in a run, the hand stuck at 124 N after the third (over the
-        bus, Dec. 2026); pushing only the last object left others by a wall to fail 12 grasps running.  One
-        flat object the pushed one meets may be carried ahead of it (:data:`CARRY_BELOW_TOP_M`,
-        :meth:`_carry_clear`)."""
+    def _push_clear(self, cluster: ObjectCluster, along: float) -> bool:
+        """Whether the push of ``cluster``, the hand ``along`` (m), keeps :data:`OTHERS_GAP_M` from the
+        other objects' footprints along its paths (:meth:`_push_paths`).  In a box of five, a push with no
+        such check shoved the object into the others, three times in a run, the hand stuck at 124 N after
+        the third (over the bus, Dec. 2026); pushing only the last object left others by a wall to fail 12
+        grasps running.  One flat object the pushed one meets may be carried ahead of it
+        (:data:`CARRY_BELOW_TOP_M`, :meth:`_carry_clear`)."""
         carried = []
         for other in self.others:
             rect = footprint_rect(other)
-            for i, (path, under) in enumerate(self._push_paths(cluster)):
+            for i, (path, under) in enumerate(self._push_paths(cluster, along)):
                 if float(other.top_z) > under and rect_gap(path, rect) < OTHERS_GAP_M - 1e-12:
                     if i == 0 and self._carriable(cluster, other):  # met by the pushed object, not the hand
                         carried.append(other)
                         continue
                     return False
         carried = list({id(c): c for c in carried}.values())
-        return len(carried) <= 1 and all(self._carry_clear(cluster, c) for c in carried)
+        return len(carried) <= 1 and all(self._carry_clear(cluster, c, along) for c in carried)
 
     def _carriable(self, cluster: ObjectCluster, other: ObjectCluster) -> bool:
         """Whether the push of ``cluster`` may carry ``other`` ahead of it: one object, flat beside it
         (:data:`CARRY_BELOW_TOP_M`)."""
         return _alone(other) and float(other.top_z) <= float(cluster.top_z) - CARRY_BELOW_TOP_M
 
-    def _carry_clear(self, cluster: ObjectCluster, carried: ObjectCluster) -> bool:
-        """Whether ``carried``'s footprint swept ``push_m`` along the push of ``cluster`` keeps
+    def _carry_clear(self, cluster: ObjectCluster, carried: ObjectCluster, along: float) -> bool:
+        """Whether ``carried``'s footprint swept ``along`` (m) with the push of ``cluster`` keeps
         :data:`OTHERS_GAP_M` from every object but those two and stays within the region but for
         :data:`FOOTPRINT_SLACK_M` (pushed into a wall or a third object, the two would jam the hand)."""
         d = self._push_frame(cluster)[0]
-        along = self.params.push_m
         frame = np.column_stack([d, [-d[1], d[0]]])
         centre, sides, half = footprint_rect(carried)
         reach = np.abs(frame.T @ sides) @ half
@@ -533,7 +544,7 @@ class DetectObjects(_Asking):
         # none has room: a push out of a corner or off a wall, where its path is clear, before a blind grasp
         # (over the bus, Dec. 2026: a toy hammer by a wall waited there while 12 grasps failed around it)
         for chosen, grasp, self.others, self.preshape in tried:
-            if self._pushable(chosen, grasp):
+            if self._pushable(chosen, grasp) is not None:
                 return chosen, grasp
         chosen, grasp, self.others, self.preshape = tried[0]
         return chosen, grasp

@@ -55,6 +55,7 @@ from services.executor.primitives.perception import (
     CLEAR_FIRST,
     FINGERTIP_M,
     PICKS,
+    PUSH_MIN_M,
     TABLE_BOUNDS_MAX,
     TABLE_BOUNDS_MIN,
     DetectObjects,
@@ -122,6 +123,8 @@ class ApproachVectorParams:
                                            "corner (detect_objects')")
     push_m: float = param(0.08, unit="m", lo=0.01, hi=0.3,
                           doc="vision: the push's hand travel (detect_objects')")
+    push_min_m: float = param(PUSH_MIN_M, unit="m", lo=0.01, hi=0.3,
+                              doc="vision: a push not clear at push_m, tried this long (detect_objects')")
     avoid_position: tuple[float, ...] | None = param(
         None, unit="m", length=3, lo=-5.0, hi=5.0,
         doc="vision: an object this near (avoid_radius_m) is taken last: where the last grasp failed "
@@ -195,6 +198,7 @@ class ApproachVector(Primitive):
                 "above_m": p.above_m,
                 "over_z_m": 0.0 if p.top_m is None else max(p.top_m, 0.0), "finger_room_m": p.finger_room_m,
                 "finger_room_y_m": p.finger_room_y_m, "push_cornered": p.push_cornered, "push_m": p.push_m,
+                "push_min_m": p.push_min_m,
                 "avoid_position": p.avoid_position, "avoid_earlier": p.avoid_earlier,
                 "avoid_radius_m": p.avoid_radius_m,
                 "fingertip_m": self.fingertip, "query_timeout_s": p.query_timeout_s}
