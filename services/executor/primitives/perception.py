@@ -237,6 +237,16 @@ def rect_gap(a, b) -> float:
     return best
 
 
+def swept_rect(cluster: ObjectCluster, d: np.ndarray,
+               along: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The :func:`footprint_rect` of ``cluster`` swept ``along`` (m) in the unit direction ``d`` (2,): a
+    rectangle with sides along and across ``d`` that bounds the footprint from its start to its end."""
+    frame = np.column_stack([d, [-d[1], d[0]]])
+    centre, sides, half = footprint_rect(cluster)
+    reach = np.abs(frame.T @ sides) @ half
+    return centre + d * along / 2, frame, np.array([reach[0] + along / 2, reach[1]])
+
+
 def open_span_m(kind: str) -> float:
     """Between the open fingers' inner faces along the hand x, m (:data:`FINGER_FOOTPRINT_M`; the Barrett's
     F3 to F1/F2: 8.2 cm): an object longer than this along the closing does not go between them."""
@@ -459,14 +469,12 @@ class DetectObjects(_Asking):
         object lower than the pushed one's top plus :data:`HOOK_OVER_TOP_M` passes under them)."""
         kind = self.embodiment.hand_kind
         d, rot, hand = self._push_frame(cluster)
-        frame = np.column_stack([d, [-d[1], d[0]]])
-        centre, sides, half = footprint_rect(cluster)
-        reach = np.abs(frame.T @ sides) @ half
-        paths = [((centre + d * along / 2, frame, np.array([reach[0] + along / 2, reach[1]])), -math.inf)]
+        own = swept_rect(cluster, d, along)
+        paths = [(own, -math.inf)]
         if kind in HOOK_FOOTPRINT_M:
             x0, x1, y0, y1 = HOOK_FOOTPRINT_M[kind]
             mid = hand[:2] + rot[:2, :2] @ [(x0 + x1) / 2, (y0 + y1) / 2] + d * along / 2
-            hook = (mid, frame, np.array([(x1 - x0) / 2 + along / 2, (y1 - y0) / 2]))
+            hook = (mid, own[1], np.array([(x1 - x0) / 2 + along / 2, (y1 - y0) / 2]))
             paths.append((hook, float(cluster.top_z) + HOOK_OVER_TOP_M[kind]))
         return paths
 
@@ -478,15 +486,15 @@ class DetectObjects(_Asking):
         grasps running.  One flat object the pushed one meets may be carried ahead of it
         (:data:`CARRY_BELOW_TOP_M`, :meth:`_carry_clear`)."""
         carried = []
+        paths = self._push_paths(cluster, along)
         for other in self.others:
             rect = footprint_rect(other)
-            for i, (path, under) in enumerate(self._push_paths(cluster, along)):
+            for i, (path, under) in enumerate(paths):
                 if float(other.top_z) > under and rect_gap(path, rect) < OTHERS_GAP_M - 1e-12:
                     if i == 0 and self._carriable(cluster, other):  # met by the pushed object, not the hand
                         carried.append(other)
                         continue
                     return False
-        carried = list({id(c): c for c in carried}.values())
         return len(carried) <= 1 and all(self._carry_clear(cluster, c, along) for c in carried)
 
     def _carriable(self, cluster: ObjectCluster, other: ObjectCluster) -> bool:
@@ -499,20 +507,16 @@ class DetectObjects(_Asking):
         :data:`OTHERS_GAP_M` from every object but those two and stays within the region but for
         :data:`FOOTPRINT_SLACK_M` (pushed into a wall or a third object, the two would jam the hand)."""
         d = self._push_frame(cluster)[0]
-        frame = np.column_stack([d, [-d[1], d[0]]])
-        centre, sides, half = footprint_rect(carried)
-        reach = np.abs(frame.T @ sides) @ half
-        swept = (centre + d * along / 2, frame, np.array([reach[0] + along / 2, reach[1]]))
+        swept = swept_rect(carried, d, along)
         for other in self.others:
             if other is not carried and rect_gap(swept, footprint_rect(other)) < OTHERS_GAP_M - 1e-12:
                 return False
         # the region is convex: the footprint's corners where the push starts and ends bound the sweep
+        centre, sides, half = footprint_rect(carried)
         signs = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
         start = centre + (signs * half) @ sides.T  # (4, 2)
         corners = np.vstack([start, start + d * along])
-        low = np.asarray(self.params.bounds_min[:2]) - FOOTPRINT_SLACK_M
-        high = np.asarray(self.params.bounds_max[:2]) + FOOTPRINT_SLACK_M
-        return bool(np.all(corners >= low - 1e-12) and np.all(corners <= high + 1e-12))
+        return self._region_clearance(corners) + FOOTPRINT_SLACK_M >= -1e-12
 
     def _choose_graspable(self, objects: list[ObjectCluster], tick: Tick, rng: np.random.Generator,
                           prefer_room: bool = True) -> tuple[ObjectCluster, tuple[float, ...] | None]:
@@ -689,7 +693,11 @@ class DetectObjects(_Asking):
     def _wall_clearance(self, approach: tuple[float, ...], feet=None) -> float:
         """How far (m) the open fingers (``feet``: see :meth:`_finger_points`) stay inside the region's xy at
         ``approach``; negative when one is outside."""
-        xy = self._finger_points(approach, feet)
+        return self._region_clearance(self._finger_points(approach, feet))
+
+    def _region_clearance(self, xy: np.ndarray) -> float:
+        """How far (m) the points ``xy`` (N, 2) all stay inside the region's xy; negative when one is
+        outside."""
         lo, hi = np.asarray(self.params.bounds_min[:2]), np.asarray(self.params.bounds_max[:2])
         return float(min((xy - lo).min(), (hi - xy).min()))
 
