@@ -225,6 +225,10 @@ class TwistCommand:
     twist: Wrench
     frame: str = "base"  # "base" | "hand"
     source: str = ""
+    #: N; > 0: the driver itself stops the twist at the first state whose wrist force norm (tared, base
+    #: frame) reaches this, a reaction in the driver's own tick that does not wait on a round trip to the
+    #: commander; further guarded twists are then dropped until an unguarded one (e.g. zero) comes
+    stop_force_n: float = 0.0
 
 
 @message("mp.JointVelocityCommand")
@@ -261,7 +265,7 @@ class TareReply:
 
 @message("mp.DriverEvent")
 class DriverEvent:
-    """Something a driver reports: ``watchdog``, ``refused``, ``limit``, ``trajectory_done``."""
+    """Something a driver reports: ``watchdog``, ``refused``, ``limit``, ``guard``, ``trajectory_done``."""
     stamp_ns: int
     source: str
     kind: str

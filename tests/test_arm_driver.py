@@ -237,6 +237,48 @@ def test_streaming_keeps_the_arm_moving(kin_right, driver):
     assert driver.pop_events() == []
 
 
+def test_a_guarded_twist_stops_in_the_drivers_own_tick(kin_right, driver):
+    """The force guard stops the arm at the first state whose force reaches it, with no new command;
+    the commander's late guarded twists are dropped until it sends an unguarded one."""
+    q = mid_q(kin_right)
+    weight_f, weight_t = weight_reading(driver, q)
+    down = [0, 0, -0.01, 0, 0, 0]
+
+    def state(tick, push_n):
+        force = weight_f + np.array([0, 0, push_n])
+        return driver.on_hw_state(hw_state(q, tick, force=force, torque=weight_t))
+
+    state(0, 0.0)
+    assert driver.set_twist(TwistCommand(stamp_ns=0, tick=0, twist=tuple(map(float, down)), stop_force_n=2.0))
+    assert state(1, 1.9).mode == "twist" and np.linalg.norm(driver.command(1).qd) > 0
+    assert state(2, 2.1).mode == "idle"
+    assert driver.command(2).qd == (0.0,) * 7
+    events = driver.pop_events()
+    assert [e.kind for e in events] == ["guard"] and "2.1 N" in events[0].message
+    # the commander, a round trip behind, still sends the guarded twist: the arm stays stopped
+    # (even once the force has relaxed below the threshold)
+    assert driver.set_twist(TwistCommand(stamp_ns=3 * PERIOD_NS, tick=3, twist=tuple(map(float, down)),
+                                         stop_force_n=2.0))
+    assert state(3, 1.5).mode == "idle" and driver.command(3).qd == (0.0,) * 7
+    # an unguarded twist (here the stop it sends once it has seen the force) re-arms the guarded ones
+    assert driver.set_twist(twist_cmd([0] * 6, tick=4))
+    assert driver.set_twist(TwistCommand(stamp_ns=4 * PERIOD_NS, tick=4, twist=tuple(map(float, down)),
+                                         stop_force_n=2.0))
+    assert state(5, 1.5).mode == "twist" and np.linalg.norm(driver.command(5).qd) > 0
+    assert driver.pop_events() == []
+
+
+@pytest.mark.parametrize("guard, words", [(-1.0, ["TwistCommand.stop_force_n = -1.0", ">= 0"]),
+                                          (float("nan"), ["TwistCommand.stop_force_n", "nan"])])
+def test_a_bad_force_guard_is_refused(kin_right, driver, guard, words):
+    start_moving(driver, mid_q(kin_right))
+    assert not driver.set_twist(TwistCommand(stamp_ns=0, tick=0, twist=(0.0,) * 6, stop_force_n=guard))
+    events = driver.pop_events()
+    assert [e.kind for e in events] == ["refused"]
+    assert all(w in events[0].message for w in words), events[0].message
+    assert driver.mode == "idle"
+
+
 # ------------------------------------------------------------------ refusals
 
 

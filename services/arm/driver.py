@@ -138,6 +138,8 @@ class ArmDriver:
         self._qd_last = np.zeros(N_JOINTS)
         self._limited = False
         self._limited_joints: tuple[str, ...] = ()
+        self._guard_n = 0.0  # the running twist's stop_force_n (N), 0 = none
+        self._guard_tripped = False  # a guard stopped the arm: guarded twists dropped until an unguarded one
 
     # ------------------------------------------------------------ introspection
 
@@ -203,6 +205,7 @@ class ArmDriver:
             wrench = wrench_raw - self._tare
             rot = frames.hand_rot
             wrench_base = np.concatenate([rot @ wrench[:3], rot @ wrench[3:]])
+            self._check_guard(float(np.linalg.norm(wrench_base[:3])))
             pose = np.concatenate([frames.hand_pos, rot_to_quat(rot)])
             return ArmState(stamp_ns=st.stamp_ns, tick=st.tick, side=self.side, q=tuple(st.q),
                             qd=tuple(st.qd), ee_pose=tuple(pose.tolist()), wrench=tuple(wrench.tolist()),
@@ -221,11 +224,21 @@ class ArmDriver:
         rot_t = frames.hand_rot.T
         return np.concatenate([rot_t @ force_base, rot_t @ torque_base])
 
+    def _check_guard(self, force_n: float) -> None:
+        """Stop a guarded twist whose force has reached its ``stop_force_n``."""
+        if self._mode != "twist" or self._guard_n <= 0 or force_n < self._guard_n:
+            return
+        self._event("guard", f"wrist force {force_n:.3g} N reached the twist's stop_force_n "
+                             f"{self._guard_n:.3g} N: arm stopped")
+        self._hold()
+        self._guard_tripped = True
+
     # ------------------------------------------------------------ commands
 
     def _hold(self) -> None:
         self._mode, self._twist, self._qd_ref = "idle", None, None
         self._trajectory, self._stream_ns = None, None
+        self._guard_n = 0.0
 
     def refuse(self, message: str) -> None:
         """Report a refused command (``message`` names the field and value) and hold the arm."""
@@ -243,6 +256,7 @@ class ArmDriver:
 
     def _start_stream(self, mode: str) -> None:
         self._mode, self._trajectory = mode, None
+        self._guard_tripped = False
         self._stream_ns = self._state.stamp_ns if self._state is not None else None
 
     def set_twist(self, cmd: TwistCommand) -> bool:
@@ -259,9 +273,16 @@ class ArmDriver:
             if ang > self.config.max_angular_rad_s:
                 raise Refused(f"TwistCommand.twist: angular speed {ang:.4g} rad/s above the limit "
                               f"{self.config.max_angular_rad_s} rad/s (--max-angular-rad-s)")
+            guard = _floats([cmd.stop_force_n], 1, "TwistCommand.stop_force_n")[0]
+            if guard < 0:
+                raise Refused(f"TwistCommand.stop_force_n = {cmd.stop_force_n}: must be a finite number "
+                              f">= 0 (N, 0 = no guard)")
             with self._lock:
+                if guard > 0 and self._guard_tripped:
+                    return  # the commander has not yet seen its guard stop the arm: stay stopped
                 self._twist = (twist, cmd.frame)
                 self._start_stream("twist")
+                self._guard_n = guard
 
         return self._accept(build)
 
@@ -324,6 +345,7 @@ class ArmDriver:
                                           cap=False)
             with self._lock:
                 self._hold()
+                self._guard_tripped = False
                 self._mode = "trajectory"
                 self._trajectory = _Trajectory(waypoints, vel, acc, jerk, cmd.source)
 

@@ -139,12 +139,21 @@ def run(session: zenoh.Session, cell: str, side: str, move: GuardedMove, timeout
                 raise RuntimeError(f"joined at sim time {st.stamp_ns / 1e9:.3f} s, after --start-time "
                                    f"{move.start_ns / 1e9:.3f} s: the run would not be reproducible")
             first = st if first is None else first
+            # in realtime a loaded machine can leave states queued: judge the force on each, but command
+            # on the newest, since a twist answering a stale state keeps the hand pressing on meanwhile
+            # (in lockstep there is never more than one: the sim waits for this tick's command)
+            while not states.empty():
+                move.step(st)
+                member.ack(st.tick, st.stamp_ns, sent=0)
+                st = states.get_nowait()
             twist = move.step(st)
             if time.monotonic() - t_wall > timeout_s and not move.done:
                 move.done = "timeout"
                 twist = np.zeros(6)
+            # the driver's own guard stops the hand a round trip sooner than this loop can (realtime)
+            guard = 0.0 if move.done else move.force_n
             bus.put(twist_key, TwistCommand(stamp_ns=st.stamp_ns, tick=st.tick, twist=tuple(twist.tolist()),
-                                            frame="base", source=name))
+                                            frame="base", source=name, stop_force_n=guard))
             member.ack(st.tick, st.stamp_ns, sent=1)
             last = st
             if move.done:
