@@ -511,3 +511,59 @@ def test_ik_brings_a_wandered_arm_back_toward_its_rest_posture():
         assert np.linalg.norm(g.hand_pos - target) < planning.IK_POS_TOL_M
     assert np.max(np.abs(near_start - wandered)) < 0.5
     assert np.max(np.abs(pulled - home)) < np.max(np.abs(near_start - home)) - 0.5
+
+
+#: a right-arm state from a grasp trace (speaker, seed of Dec. 21): its F3 0.2 mm from the left arm's wrist
+F3_AT_THE_LEFT_WRIST_Q = [-0.632327, 0.20424, 0.389078, 1.695151, 1.238714, -1.078383, 0.313994]
+
+
+def _distance(collision, q, geom_a: str, geom_b: str, within_m: float = 0.05) -> float:
+    m, d = collision.model, collision.data
+    d.qpos[collision.qpos_adr] = q
+    mujoco.mj_kinematics(m, d)
+    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in (geom_a, geom_b)]
+    return mujoco.mj_geomDistance(m, d, ids[0], ids[1], within_m, None)
+
+
+def test_the_clearance_reaches_the_other_arm():
+    """A margin set on the compiled model was missed by the pair pruning: this state passed a 3 cm
+    clearance. Compiled into the spec, the clearance counts for every pair."""
+    free = planning.CollisionModel("right", (), 0.0)
+    gap = _distance(free, F3_AT_THE_LEFT_WRIST_Q, "right_f3_dist_geom", "left_link5_wrist")
+    assert 0.0 < gap < 0.01
+    assert not free.in_collision(F3_AT_THE_LEFT_WRIST_Q)
+    assert planning.CollisionModel("right", (), 0.01).in_collision(F3_AT_THE_LEFT_WRIST_Q)
+
+
+def test_a_start_within_the_clearance_may_leave_it_but_keeps_it_elsewhere():
+    """A hand just over the table (after a grasp) is within the clearance of it: the plan may start there,
+    only a touch of that pair counts; every other pair keeps the clearance."""
+    kin = ArmKinematics.from_cell("right")
+    planner = planning.JointPlanner(kin, (), 0.01, backend="rrt-connect", seed=1)
+    collision = planner.collision
+    q = np.array(F3_AT_THE_LEFT_WRIST_Q)
+    assert collision.in_collision(q)
+    collision.relax_at(q)
+    assert not collision.in_collision(q)  # the start's own pairs: only a touch counts
+    names = {tuple(mujoco.mj_id2name(collision.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in pair)
+             for pair in collision.relaxed}
+    assert ("right_f3_dist_geom", "left_link5_wrist") in names
+    # a pair that was not near at the start still counts at the clearance: lowering the hand from over
+    # the table, the first state within 1 cm of it (and free at 0) collides
+    high = kin.rest_q
+    f = kin.frames(high)
+    collision.relax_at(high)
+    assert not collision.relaxed
+    touch_only = planning.CollisionModel("right", (), 0.0)
+    near = None
+    for z in np.arange(f.hand_pos[2], f.hand_pos[2] - 0.5, -0.005):
+        qz = planning.solve_ik(kin, np.array([f.hand_pos[0], f.hand_pos[1], z]), f.hand_rot, high, touch_only)
+        if collision.in_collision(qz):
+            near = qz
+            break
+    assert near is not None and not touch_only.in_collision(near)
+    # and a plan from the state near the left wrist (refused before: "already within the clearance")
+    # takes the hand back to its rest pose
+    plan = planner.plan(q, f.hand_pos, f.hand_rot)
+    end = kin.frames(np.array(plan.waypoints[-1]))
+    assert np.linalg.norm(end.hand_pos - f.hand_pos) < planning.IK_POS_TOL_M

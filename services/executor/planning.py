@@ -221,9 +221,7 @@ class CollisionModel:
                  cell: str = "torso"):
         spec = cell_spec(cell)
         _add_obstacle_geoms(spec, obstacles)
-        self.model = spec.compile()
-        self.data = mujoco.MjData(self.model)
-        m = self.model
+        m = spec.compile()
         mount = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{side}_mount")
         if mount < 0:
             raise ValueError(f"cell {cell!r} has no body {side}_mount")
@@ -233,9 +231,19 @@ class CollisionModel:
         self.arm_geoms = np.array([m.geom_bodyid[g] in bodies for g in range(m.ngeom)])
         # self-collision counts between arm links, not among the hand's own parts (fingers on the palm)
         self.hand_geoms = np.array([m.geom_bodyid[g] in hand_bodies for g in range(m.ngeom)])
-        m.geom_margin[~self.arm_geoms] = clearance_m
-        m.geom_gap[:] = 0.0
+        # the clearance goes into the spec and is compiled in: MuJoCo prunes pairs by bounding volumes
+        # built at compile time, so a margin set on the compiled model is missed by many pairs (a finger
+        # 0.2 mm from the other arm's wrist passed a 3 cm clearance)
+        for g in spec.geoms:
+            g.gap = 0.0
+            if not self.arm_geoms[g.id]:
+                g.margin = clearance_m
+        self.model = m = spec.compile()
+        self.data = mujoco.MjData(m)
         self.clearance_m = clearance_m
+        #: (arm geom, other geom) pairs where only a touch counts, not the clearance: those the plan's
+        #: start is already within the clearance of (see :meth:`relax_at`)
+        self.relaxed: frozenset[tuple[int, int]] = frozenset()
         names = [f"{side}_j{i}" for i in range(1, N_JOINTS + 1)]
         jids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
         self.qpos_adr = np.array([m.jnt_qposadr[j] for j in jids])
@@ -257,19 +265,34 @@ class CollisionModel:
                 if jid >= 0:
                     self.data.qpos[m.jnt_qposadr[jid]] = value
 
+    def _contacts(self, q: Sequence[float]):
+        d = self.data
+        d.qpos[self.qpos_adr] = q
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_collision(self.model, d)
+        return d.contact[:d.ncon]
+
+    def relax_at(self, q: Sequence[float]) -> None:
+        """Only a touch counts, for the pairs the arm at ``q`` (7,) rad is within the clearance of.
+
+        A path from a hand just over the table (a grasp, a place) would otherwise have no way out; the
+        other pairs keep the clearance.  ``in_collision(q)`` is then the start's own check.
+        """
+        arm = self.arm_geoms
+        self.relaxed = frozenset((c.geom1, c.geom2) if arm[c.geom1] else (c.geom2, c.geom1)
+                                 for c in self._contacts(q) if arm[c.geom1] != arm[c.geom2] and c.dist >= 0)
+
     def in_collision(self, q: Sequence[float]) -> bool:
         """True if the arm at ``q`` (7,) rad touches anything else (within the clearance) or itself."""
         self.checks += 1
         if self.cancel.is_set():
             return True
-        d = self.data
-        d.qpos[self.qpos_adr] = q
-        mujoco.mj_kinematics(self.model, d)
-        mujoco.mj_collision(self.model, d)
-        arm, hand = self.arm_geoms, self.hand_geoms
-        for c in d.contact[:d.ncon]:
+        arm, hand, relaxed = self.arm_geoms, self.hand_geoms, self.relaxed
+        for c in self._contacts(q):
             g1, g2 = c.geom1, c.geom2
             if arm[g1] != arm[g2]:
+                if relaxed and c.dist >= 0 and ((g1, g2) if arm[g1] else (g2, g1)) in relaxed:
+                    continue
                 return True
             if arm[g1] and not (hand[g1] and hand[g2]) and c.dist < 0:  # arm self-contact (MuJoCo
                 return True  # already leaves out parent-child pairs)
@@ -620,9 +643,10 @@ class JointPlanner:
         q0 = np.clip(q0, lo, hi)
         if self.collision.cancel.is_set():
             raise PlanningError("planning cancelled")
+        self.collision.relax_at(q0)
         if self.collision.in_collision(q0):
-            raise PlanningError("the start configuration is already within the clearance of an obstacle "
-                                f"or the table ({self.collision.clearance_m} m)")
+            raise PlanningError("the start configuration already touches an obstacle, the table or "
+                                "the arm itself")
         q1 = solve_ik(self.kin, pos, rot, q0, self.collision, rng=self.rng, rest=self.kin.rest_q)
         if self.collision.segment_free(q0, q1):
             return Plan((tuple(q1.tolist()),), "direct", self.collision.checks)
