@@ -427,6 +427,16 @@ def test_the_perceived_object_is_an_obstacle_holding_its_footprint_turned_any_wa
                 assert np.all(np.abs(corner - centre[:2]) <= half[:2] - OBJECT_OBSTACLE_MARGIN_M + 1e-12)
 
 
+def test_the_nearer_waypoint_is_part_way_down_to_the_approach_in_the_same_orientation():
+    from services.experiment.trial import NEARER_WAYPOINT_FRACTION, nearer_waypoint
+
+    approach = [0.34, -0.07, 1.16, 0.0, 1.0, 0.0, 0.0]
+    above = [0.34, -0.07, 1.26, 0.0, 1.0, 0.0, 0.0]
+    lower = nearer_waypoint(approach, above)
+    assert lower[:3] == pytest.approx([0.34, -0.07, 1.16 + NEARER_WAYPOINT_FRACTION * 0.10])
+    assert lower[3:] == above[3:]
+
+
 # ------------------------------------------------------------------ a run interrupted mid-trial
 
 
