@@ -428,12 +428,12 @@ def test_the_perceived_object_is_an_obstacle_holding_its_footprint_turned_any_wa
 
 
 def test_the_nearer_waypoint_is_part_way_down_to_the_approach_in_the_same_orientation():
-    from services.experiment.trial import NEARER_WAYPOINT_FRACTION, nearer_waypoint
+    from services.experiment.trial import nearer_waypoint
 
     approach = [0.34, -0.07, 1.16, 0.0, 1.0, 0.0, 0.0]
     above = [0.34, -0.07, 1.26, 0.0, 1.0, 0.0, 0.0]
-    lower = nearer_waypoint(approach, above)
-    assert lower[:3] == pytest.approx([0.34, -0.07, 1.16 + NEARER_WAYPOINT_FRACTION * 0.10])
+    lower = nearer_waypoint(approach, above, 0.7)
+    assert lower[:3] == pytest.approx([0.34, -0.07, 1.16 + 0.7 * 0.10])
     assert lower[3:] == above[3:]
 
 

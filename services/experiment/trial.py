@@ -66,9 +66,10 @@ LIFT_TOL_M = 0.001
 #: The waypoint over the approach, m above it (``approach_vector``'s ``above_m``): the hand comes down onto
 #: the approach from there, straight, on-line.
 ABOVE_M = 0.10
-#: The waypoint tried when the one over the approach has no IK (the spray can's tilted approach under the
-#: error, near the right shoulder): this fraction of the way from the approach to it.
-NEARER_WAYPOINT_FRACTION = 0.5
+#: The waypoints tried, in turn, when the one over the approach has no IK (the spray can's approach tilted
+#: 21 deg by the error, near the right shoulder: out of reach above 7 cm over it, and at 5 cm its open
+#: fingers are within the clearance of the can): these fractions of the way from the approach to it.
+NEARER_WAYPOINT_FRACTIONS = (0.7, 0.5)
 #: The unscrew trial (Sec. 3.4.2, one arm: the bottle held by its scenario's fixture): the sim seconds
 #: allowed the unscrew (the chapter's 30 deg twists: 17-23 of them measured on bottles 1, 2 and 5) and the
 #: cap's carry, put-down and let-go.
@@ -341,10 +342,9 @@ def unscrew_verdict(after_turn: dict[str, Any], at_end: dict[str, Any], place_xy
     return True, "cap_placed" if placed else "cap_unscrewed"
 
 
-def nearer_waypoint(approach: list[float], above: list[float]) -> list[float]:
-    """The pose :data:`NEARER_WAYPOINT_FRACTION` of the way from ``approach`` to ``above`` (both
-    (x, y, z, qw, qx, qy, qz), m; the same orientation), in ``above``'s orientation."""
-    f = NEARER_WAYPOINT_FRACTION
+def nearer_waypoint(approach: list[float], above: list[float], f: float) -> list[float]:
+    """The pose ``f`` of the way from ``approach`` to ``above`` (both (x, y, z, qw, qx, qy, qz), m; the
+    same orientation), in ``above``'s orientation."""
     return [a + f * (b - a) for a, b in zip(approach[:3], above[:3], strict=True)] + list(above[3:])
 
 
@@ -463,7 +463,7 @@ class TrialRunner:
             return finish("no_approach")
         out = json.loads(look.outputs_json)
         approach, above = out["approach"], out["approach_waypoints"][0]
-        lower = nearer_waypoint(approach, above)
+        nearer = [nearer_waypoint(approach, above, f) for f in NEARER_WAYPOINT_FRACTIONS]
         metrics["error_m"] = float(np.linalg.norm(out.get("error_m", (0.0, 0.0, 0.0))))
         metrics["error_deg"] = float(np.degrees(np.linalg.norm(out.get("error_rad", (0.0, 0.0, 0.0)))))
         metrics["approach_seed_drawn"] = out.get("seed")
@@ -472,8 +472,8 @@ class TrialRunner:
         while starts < TRANSPORT_ATTEMPTS:  # a planned path that brushed something: plan again from there
             to_above = step("to_above", self._run(abort, "transport", target=above, obstacles=seen,
                                                   timeout_s=TRANSPORT_S))
-            if to_above.event == "failure" and "inverse kinematics" in to_above.message and above != lower:
-                above = lower  # out of reach (a tall object's tilted approach): come down from nearer
+            if to_above.event == "failure" and "inverse kinematics" in to_above.message and nearer:
+                above = nearer.pop(0)  # out of reach (a tall object's tilted approach): come down from nearer
                 continue
             if to_above.event != "collision":
                 break
