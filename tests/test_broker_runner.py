@@ -309,8 +309,8 @@ def test_empty_box_repeats_its_pick_and_place_until_none_is_left():
 def test_a_failed_way_out_of_the_box_climbs_straight_up_and_tries_again():
     """A failed pick whose way out fails (the planner refuses its start; then a path meets a wall): the hand
     climbs to over the approach by the on-line controller alone and goes out from there; the plan goes on."""
-    refused = NodeResult("failure", "transport: planning failed: the start configuration is already within "
-                                    "the clearance of an obstacle or the table (0.0 m)")
+    refused = NodeResult("failure", "transport: planning failed: the start configuration already touches: "
+                                    "right_f2_dist_geom on wall_1")
     script = {
         "approach_vector": [_found(0.40), _found(0.45), NodeResult("none_left")],
         "grasp": [NodeResult("no_contact"), NodeResult("success")],
@@ -334,8 +334,8 @@ def test_a_failed_way_out_of_the_box_climbs_straight_up_and_tries_again():
 def test_a_climb_that_meets_a_wall_goes_up_and_inward_to_over_the_box_middle_and_the_plan_goes_on():
     """A hand caught on a wall: the way out is refused, the straight climb collides (84 N measured): the hand
     goes to over the box's middle by the on-line controller (up and away from any wall), then out."""
-    refused = NodeResult("failure", "transport: planning failed: the start configuration is already within "
-                                    "the clearance of an obstacle or the table (0.0 m)")
+    refused = NodeResult("failure", "transport: planning failed: the start configuration already touches: "
+                                    "right_f2_dist_geom on wall_1")
     script = {
         "approach_vector": [_found(0.40), _found(0.45), NodeResult("none_left")],
         "grasp": [NodeResult("no_contact"), NodeResult("success")],

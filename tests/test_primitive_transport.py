@@ -562,6 +562,17 @@ def test_a_start_within_the_clearance_may_leave_it_but_keeps_it_elsewhere():
             near = qz
             break
     assert near is not None and not touch_only.in_collision(near)
+    assert "table" in " ".join(collision.last_hit), collision.last_hit
+    # a start that touches is refused, naming what it touches
+    inside = None
+    for z in np.arange(f.hand_pos[2], f.hand_pos[2] - 0.6, -0.005):
+        qz = planning.solve_ik(kin, np.array([f.hand_pos[0], f.hand_pos[1], z]), f.hand_rot, high)
+        if touch_only.in_collision(qz):
+            inside = qz
+            break
+    assert inside is not None
+    with pytest.raises(planning.PlanningError, match="already touches: .*table_top"):
+        planner.plan(inside, f.hand_pos, f.hand_rot)
     # and a plan from the state near the left wrist (refused before: "already within the clearance")
     # takes the hand back to its rest pose
     plan = planner.plan(q, f.hand_pos, f.hand_rot)

@@ -244,6 +244,8 @@ class CollisionModel:
         #: (arm geom, other geom) pairs where only a touch counts, not the clearance: those the plan's
         #: start is already within the clearance of (see :meth:`relax_at`)
         self.relaxed: frozenset[tuple[int, int]] = frozenset()
+        #: the geoms (names) of the last collision found, for the error that names it
+        self.last_hit: tuple[str, str] = ("", "")
         names = [f"{side}_j{i}" for i in range(1, N_JOINTS + 1)]
         jids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
         self.qpos_adr = np.array([m.jnt_qposadr[j] for j in jids])
@@ -293,10 +295,15 @@ class CollisionModel:
             if arm[g1] != arm[g2]:
                 if relaxed and c.dist >= 0 and ((g1, g2) if arm[g1] else (g2, g1)) in relaxed:
                     continue
-                return True
+                return self._hit(g1, g2)
             if arm[g1] and not (hand[g1] and hand[g2]) and c.dist < 0:  # arm self-contact (MuJoCo
-                return True  # already leaves out parent-child pairs)
+                return self._hit(g1, g2)  # already leaves out parent-child pairs)
         return False
+
+    def _hit(self, g1: int, g2: int) -> bool:
+        self.last_hit = tuple(mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom {g}"
+                              for g in (g1, g2))
+        return True
 
     def segment_free(self, qa: np.ndarray, qb: np.ndarray) -> bool:
         """True if the straight joint segment qa -> qb is free (checked every CHECK_STEP_RAD)."""
@@ -645,8 +652,8 @@ class JointPlanner:
             raise PlanningError("planning cancelled")
         self.collision.relax_at(q0)
         if self.collision.in_collision(q0):
-            raise PlanningError("the start configuration already touches an obstacle, the table or "
-                                "the arm itself")
+            a, b = self.collision.last_hit
+            raise PlanningError(f"the start configuration already touches: {a} on {b}")
         q1 = solve_ik(self.kin, pos, rot, q0, self.collision, rng=self.rng, rest=self.kin.rest_q)
         if self.collision.segment_free(q0, q1):
             return Plan((tuple(q1.tolist()),), "direct", self.collision.checks)
