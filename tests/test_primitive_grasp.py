@@ -185,6 +185,30 @@ def test_the_finger_lost_shift_stops_where_the_open_hand_meets_something():
     assert prim.phase == "sliding" and prim.measurements["shift_blocked_n"] == pytest.approx(16.0)
 
 
+def test_an_alignment_that_reverses_halves_its_step_and_ends_once_it_is_small():
+    """A contact that flips side at each correction (a mug's rim under the fingertips on either side) is
+    bisected: the step halves at each reversal, and the sliding grasp starts below align_min_step_m."""
+    cell = InProcessCell("empty")
+    p = make_params(GraspParams)
+    prim = Grasp(p, CommonParams(), cell.embodiment("right"))
+    t = cell.tick_of("right")
+    prim.initialise(t)
+    steps, stamp = [], t.stamp_ns
+    for k in range(10):
+        prim._enter(dataclasses.replace(t, stamp_ns=stamp), "touch", Commands())
+        ty = 0.3 if k % 2 == 0 else -0.3  # N m, a 10 cm lever on 3 N: off centre, one side then the other
+        arm = dataclasses.replace(t.arm, wrench=(0.0, 0.0, -3.0, 0.0, ty, 0.0))
+        stamp += 100_000_000  # past the touch's settle time
+        prim.update(Tick(tick=t.tick + k + 1, stamp_ns=stamp, hand=t.hand, arm=arm))
+        if prim.phase != "align":
+            break
+        steps.append(prim.align_step)
+    assert steps == pytest.approx([p.align_step_m * 0.5 ** k for k in range(len(steps))])
+    assert steps[-1] >= p.align_min_step_m > steps[-1] / 2
+    assert prim.phase == "sliding" and prim.measurements["align_converged"] == 1.0
+    assert prim.corrections["alignment"] == len(steps) < p.max_alignments
+
+
 @pytest.mark.slow
 def test_alignment_switch_off_fires_no_alignment():
     cell, run = run_grasp("grasp_cylinder", offset_m=OFFSET_M, alignment=False)

@@ -127,6 +127,11 @@ class GraspParams:
                                 doc="sideways travel of one alignment correction (ours: the simulated "
                                     "contact releases within a millimetre of backing off, before Eq. 3.1 "
                                     "has centred it)")
+    align_min_step_m: float = param(0.0025, unit="m", lo=0.0, hi=0.1,
+                                    doc="a correction reversing the last one halves the step; once it is "
+                                        "below this the contact is taken as centred (a mug's rim under "
+                                        "the fingertips on either side swung the hand 1 cm back and "
+                                        "forth until the 10 corrections ran out)")
     block_time_s: float = param(0.1, unit="s", lo=0.0, hi=5.0,
                                 doc="every grasping finger blocked this long ends the sliding grasp")
     slide_timeout_s: float = param(8.0, unit="s", lo=0.5, hi=60.0, doc="longest sliding grasp")
@@ -370,6 +375,7 @@ class Grasp(Primitive):
         self.contact_pose = None
         self.any_contact = False
         self.align_sign = 0.0  # +1: the contact is on the hand's +x side (T_y > 0)
+        self.align_step = p.align_step_m  # m, halved at each reversal
         self.align_from = np.zeros(3)
         self.touch_peak: tuple[float, float, float] | None = None  # (|F| N, Fz N, Ty N m)
         self.touch_force = 0.0
@@ -485,8 +491,14 @@ class Grasp(Primitive):
         # (a table under all three) is centred however hard it presses
         off_centre = abs(ty) > p.torque_threshold_nm and abs(ty) / force > p.align_band_m
         if p.alignment and off_centre and self.corrections["alignment"] < p.max_alignments:
+            sign = 1.0 if ty > 0 else -1.0
+            if self.align_sign and sign != self.align_sign:  # overshot: the balance lies in between
+                self.align_step *= 0.5
+                if self.align_step < p.align_min_step_m:
+                    self.measurements["align_converged"] = 1.0
+                    return self._start_sliding(tick)
             self.corrections["alignment"] += 1
-            self.align_sign = 1.0 if ty > 0 else -1.0
+            self.align_sign = sign
             self.align_from = pose_parts(tick.arm.ee_pose)[0]
             return self._enter(tick, "align", STOP)
         return self._start_sliding(tick)
@@ -494,12 +506,13 @@ class Grasp(Primitive):
     def _align(self, tick: Tick, w: np.ndarray) -> Commands:
         """Eq. 3.1: sideways toward the contact (the sign of T_y), backing off while it still touches.
 
-        One correction moves ``align_step_m`` sideways; the approach then resumes from there.
+        One correction moves ``align_step_m`` sideways (halved at each reversal); the approach then resumes
+        from there.
         """
         p = self.params
         pos, rot = pose_parts(tick.arm.ee_pose)
         moved = abs(float((pos - self.align_from) @ rot[:, 0]))
-        if moved >= p.align_step_m or self._in_phase_s(tick) > ALIGN_MAX_S:
+        if moved >= self.align_step or self._in_phase_s(tick) > ALIGN_MAX_S:
             self.origin = pos  # the new line starts here, shifted sideways
             return self._enter(tick, "approach", STOP)
         touching = float(np.linalg.norm(w[:3])) >= 0.5 * p.force_threshold_n \
