@@ -528,11 +528,19 @@ def _distance(collision, q, geom_a: str, geom_b: str, within_m: float = 0.05) ->
 def test_the_clearance_reaches_the_other_arm():
     """A margin set on the compiled model was missed by the pair pruning: this state passed a 3 cm
     clearance. Compiled into the spec, the clearance counts for every pair."""
-    free = planning.CollisionModel("right", (), 0.0)
-    gap = _distance(free, F3_AT_THE_LEFT_WRIST_Q, "right_f3_dist_geom", "left_link5_wrist")
+    tight = planning.CollisionModel("right", (), 0.0)
+    gap = _distance(tight, F3_AT_THE_LEFT_WRIST_Q, "right_f3_dist_geom", "left_link5_wrist")
     assert 0.0 < gap < 0.01
-    assert not free.in_collision(F3_AT_THE_LEFT_WRIST_Q)
     assert planning.CollisionModel("right", (), 0.01).in_collision(F3_AT_THE_LEFT_WRIST_Q)
+    # the other arm keeps OTHER_ARM_CLEARANCE_M whatever the clearance asked (the driver's tracking moved
+    # a fingertip 1.5 cm off a path 1.2 cm clear of that wrist): 1.5 cm from it collides even at 0 ...
+    kin = ArmKinematics.from_cell("right")
+    q = np.array(F3_AT_THE_LEFT_WRIST_Q) + 0.07 * (kin.rest_q - np.array(F3_AT_THE_LEFT_WRIST_Q))
+    gap = _distance(tight, q, "right_f3_dist_geom", "left_link5_wrist")
+    assert 0.01 < gap < planning.OTHER_ARM_CLEARANCE_M
+    assert tight.in_collision(q) and set(tight.last_hit) == {"right_f3_dist_geom", "left_link5_wrist"}
+    # ... where the table keeps the clearance asked: the arm at rest is free at 0 and at 1 cm
+    assert not tight.in_collision(kin.rest_q)
 
 
 def test_a_start_within_the_clearance_may_leave_it_but_keeps_it_elsewhere():

@@ -37,6 +37,10 @@ from services.arm.kinematics import LIMIT_MARGIN_RAD, N_JOINTS, ArmKinematics
 
 #: Joint-space step between collision checks along a path segment (rad, max-norm).
 CHECK_STEP_RAD = 0.02
+#: m, the least clearance from the other arm and its hand, whatever the primitive asks: the planner models
+#: that arm at home, where it may not be, and the driver tracks a path within about 0.01 rad, which moved
+#: a fingertip 1.5 cm off a path planned 1.2 cm clear of the left wrist (89 N, a speaker grasp, Dec. 22)
+OTHER_ARM_CLEARANCE_M = 0.03
 #: Joints are planned this far inside the driver's limit margin (rad), so the driver never refuses them.
 PLAN_LIMIT_SLACK_RAD = 0.01
 #: Longest tree edge of the samplers (rad): OMPL's default (a fifth of the space's extent, ~3.4 rad
@@ -210,7 +214,7 @@ class CollisionModel:
         side: ``"right"`` or ``"left"``.
         obstacles: extra static obstacles (the primitive's parameters, never the sim's truth).
         clearance_m: a contact closer than this (m) counts as a collision (geom margin of everything
-            that is not this arm).
+            that is not this arm; of the other arm, at least :data:`OTHER_ARM_CLEARANCE_M`).
         cell: cell model name.
 
     The other arm stays at its home configuration (``{side}_home_q``) and both hands' fingers at the
@@ -228,6 +232,12 @@ class CollisionModel:
         bodies = _subtree(m, mount)
         hand = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{side}_hand_base")
         hand_bodies = _subtree(m, hand) if hand >= 0 else set()
+        others = set()
+        for s in KNOWN_SIDES:
+            other = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{s}_mount")
+            if s != side and other >= 0:
+                others |= _subtree(m, other)
+        self.other_arm_geoms = np.array([m.geom_bodyid[g] in others for g in range(m.ngeom)])
         self.arm_geoms = np.array([m.geom_bodyid[g] in bodies for g in range(m.ngeom)])
         # self-collision counts between arm links, not among the hand's own parts (fingers on the palm)
         self.hand_geoms = np.array([m.geom_bodyid[g] in hand_bodies for g in range(m.ngeom)])
@@ -236,7 +246,9 @@ class CollisionModel:
         # 0.2 mm from the other arm's wrist passed a 3 cm clearance)
         for g in spec.geoms:
             g.gap = 0.0
-            if not self.arm_geoms[g.id]:
+            if self.other_arm_geoms[g.id]:
+                g.margin = max(clearance_m, OTHER_ARM_CLEARANCE_M)
+            elif not self.arm_geoms[g.id]:
                 g.margin = clearance_m
         self.model = m = spec.compile()
         self.data = mujoco.MjData(m)
