@@ -515,6 +515,8 @@ def test_ik_brings_a_wandered_arm_back_toward_its_rest_posture():
 
 #: a right-arm state from a grasp trace (speaker, seed of Dec. 21): its F3 0.2 mm from the left arm's wrist
 F3_AT_THE_LEFT_WRIST_Q = [-0.632327, 0.20424, 0.389078, 1.695151, 1.238714, -1.078383, 0.313994]
+#: a right-arm state over the speaker with the elbow 1.9 cm from the left arm, the hand 7 cm from it
+ELBOW_NEAR_THE_LEFT_ARM_Q = [0.053139, 1.050727, -1.644339, 1.218249, 1.14625, -1.725525, 0.605882]
 
 
 def _distance(collision, q, geom_a: str, geom_b: str, within_m: float = 0.05) -> float:
@@ -539,8 +541,19 @@ def test_the_clearance_reaches_the_other_arm():
     gap = _distance(tight, q, "right_f3_dist_geom", "left_link5_wrist")
     assert 0.01 < gap < planning.OTHER_ARM_CLEARANCE_M
     assert tight.in_collision(q) and set(tight.last_hit) == {"right_f3_dist_geom", "left_link5_wrist"}
-    # ... where the table keeps the clearance asked: the arm at rest is free at 0 and at 1 cm
+    # ... where the table keeps the clearance asked: the arm at rest is free at 0
     assert not tight.in_collision(kin.rest_q)
+    # and the links nearer the base, which the tracking error moves less, keep the clearance asked: an
+    # elbow 1.9 cm from the left arm (the hand 7 cm from it), over the speaker, is free at 1 cm
+    asked = planning.CollisionModel("right", (), 0.01)
+    assert not asked.in_collision(ELBOW_NEAR_THE_LEFT_ARM_Q)
+    m, d = asked.model, asked.data
+    d.qpos[asked.qpos_adr] = ELBOW_NEAR_THE_LEFT_ARM_Q
+    mujoco.mj_kinematics(m, d)
+    others = np.flatnonzero(asked.other_arm_geoms)
+    links = np.flatnonzero(asked.arm_geoms & ~asked.hand_geoms)
+    nearest = min(mujoco.mj_geomDistance(m, d, a, o, 0.2, None) for a in links for o in others)
+    assert 0.01 < nearest < planning.OTHER_ARM_CLEARANCE_M
 
 
 def test_a_start_within_the_clearance_may_leave_it_but_keeps_it_elsewhere():

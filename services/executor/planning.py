@@ -37,9 +37,11 @@ from services.arm.kinematics import LIMIT_MARGIN_RAD, N_JOINTS, ArmKinematics
 
 #: Joint-space step between collision checks along a path segment (rad, max-norm).
 CHECK_STEP_RAD = 0.02
-#: m, the least clearance from the other arm and its hand, whatever the primitive asks: the planner models
-#: that arm at home, where it may not be, and the driver tracks a path within about 0.01 rad, which moved
-#: a fingertip 1.5 cm off a path planned 1.2 cm clear of the left wrist (89 N, a speaker grasp, Dec. 22)
+#: m, the least clearance of this arm's hand from the other arm and its hand, whatever the primitive asks:
+#: the planner models that arm at home, where it may not be, and the driver tracks a path within about
+#: 0.01 rad, which moved a fingertip 1.5 cm off a path planned 1.2 cm clear of the left wrist (89 N, a
+#: speaker grasp, Dec. 22).  The links nearer the base, which the tracking error moves less, keep the
+#: clearance asked: 2 cm from the left shoulder left the right elbow no IK over the speaker.
 OTHER_ARM_CLEARANCE_M = 0.03
 #: Joints are planned this far inside the driver's limit margin (rad), so the driver never refuses them.
 PLAN_LIMIT_SLACK_RAD = 0.01
@@ -214,7 +216,8 @@ class CollisionModel:
         side: ``"right"`` or ``"left"``.
         obstacles: extra static obstacles (the primitive's parameters, never the sim's truth).
         clearance_m: a contact closer than this (m) counts as a collision (geom margin of everything
-            that is not this arm; of the other arm, at least :data:`OTHER_ARM_CLEARANCE_M`).
+            that is not this arm; between this hand and the other arm, at least
+            :data:`OTHER_ARM_CLEARANCE_M`).
         cell: cell model name.
 
     The other arm stays at its home configuration (``{side}_home_q``) and both hands' fingers at the
@@ -305,8 +308,11 @@ class CollisionModel:
         for c in self._contacts(q):
             g1, g2 = c.geom1, c.geom2
             if arm[g1] != arm[g2]:
-                if relaxed and c.dist >= 0 and ((g1, g2) if arm[g1] else (g2, g1)) in relaxed:
+                mine, other = (g1, g2) if arm[g1] else (g2, g1)
+                if relaxed and c.dist >= 0 and (mine, other) in relaxed:
                     continue
+                if self.other_arm_geoms[other] and not hand[mine] and c.dist >= self.clearance_m:
+                    continue  # the wider clearance is the hand's, which the tracking error moves most
                 return self._hit(g1, g2)
             if arm[g1] and not (hand[g1] and hand[g2]) and c.dist < 0:  # arm self-contact (MuJoCo
                 return self._hit(g1, g2)  # already leaves out parent-child pairs)
