@@ -304,14 +304,14 @@ class CollisionModel:
         self.checks += 1
         if self.cancel.is_set():
             return True
-        arm, hand, relaxed = self.arm_geoms, self.hand_geoms, self.relaxed
+        arm, hand, others, relaxed = self.arm_geoms, self.hand_geoms, self.other_arm_geoms, self.relaxed
         for c in self._contacts(q):
             g1, g2 = c.geom1, c.geom2
             if arm[g1] != arm[g2]:
                 mine, other = (g1, g2) if arm[g1] else (g2, g1)
                 if relaxed and c.dist >= 0 and (mine, other) in relaxed:
                     continue
-                if self.other_arm_geoms[other] and not hand[mine] and c.dist >= self.clearance_m:
+                if others[other] and not hand[mine] and c.dist >= self.clearance_m:
                     continue  # the wider clearance is the hand's, which the tracking error moves most
                 return self._hit(g1, g2)
             if arm[g1] and not (hand[g1] and hand[g2]) and c.dist < 0:  # arm self-contact (MuJoCo

@@ -237,12 +237,12 @@ def rect_gap(a, b) -> float:
     return best
 
 
-def swept_rect(cluster: ObjectCluster, d: np.ndarray,
+def swept_rect(rect: tuple[np.ndarray, np.ndarray, np.ndarray], d: np.ndarray,
                along: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The :func:`footprint_rect` of ``cluster`` swept ``along`` (m) in the unit direction ``d`` (2,): a
-    rectangle with sides along and across ``d`` that bounds the footprint from its start to its end."""
+    """A :func:`footprint_rect` ``rect`` swept ``along`` (m) in the unit direction ``d`` (2,): a rectangle
+    with sides along and across ``d`` that bounds the footprint from its start to its end."""
     frame = np.column_stack([d, [-d[1], d[0]]])
-    centre, sides, half = footprint_rect(cluster)
+    centre, sides, half = rect
     reach = np.abs(frame.T @ sides) @ half
     return centre + d * along / 2, frame, np.array([reach[0] + along / 2, reach[1]])
 
@@ -469,12 +469,13 @@ class DetectObjects(_Asking):
         object lower than the pushed one's top plus :data:`HOOK_OVER_TOP_M` passes under them)."""
         kind = self.embodiment.hand_kind
         d, rot, hand = self._push_frame(cluster)
-        own = swept_rect(cluster, d, along)
+        own = swept_rect(footprint_rect(cluster), d, along)
         paths = [(own, -math.inf)]
         if kind in HOOK_FOOTPRINT_M:
             x0, x1, y0, y1 = HOOK_FOOTPRINT_M[kind]
+            frame = own[1]  # the hooks sweep along the same direction
             mid = hand[:2] + rot[:2, :2] @ [(x0 + x1) / 2, (y0 + y1) / 2] + d * along / 2
-            hook = (mid, own[1], np.array([(x1 - x0) / 2 + along / 2, (y1 - y0) / 2]))
+            hook = (mid, frame, np.array([(x1 - x0) / 2 + along / 2, (y1 - y0) / 2]))
             paths.append((hook, float(cluster.top_z) + HOOK_OVER_TOP_M[kind]))
         return paths
 
@@ -507,12 +508,13 @@ class DetectObjects(_Asking):
         :data:`OTHERS_GAP_M` from every object but those two and stays within the region but for
         :data:`FOOTPRINT_SLACK_M` (pushed into a wall or a third object, the two would jam the hand)."""
         d = self._push_frame(cluster)[0]
-        swept = swept_rect(carried, d, along)
+        rect = footprint_rect(carried)
+        swept = swept_rect(rect, d, along)
         for other in self.others:
             if other is not carried and rect_gap(swept, footprint_rect(other)) < OTHERS_GAP_M - 1e-12:
                 return False
         # the region is convex: the footprint's corners where the push starts and ends bound the sweep
-        centre, sides, half = footprint_rect(carried)
+        centre, sides, half = rect
         signs = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
         start = centre + (signs * half) @ sides.T  # (4, 2)
         corners = np.vstack([start, start + d * along])
