@@ -327,6 +327,7 @@ def test_an_unreachable_target_fails_with_the_reason():
     _, run = _run(cell, "right", {"target": target, "timeout_s": 20.0})
     assert run.outcome.event == "failure", run.outcome
     assert "inverse kinematics" in run.outcome.message
+    assert run.outcome.measurements["unreachable"] == 1.0
 
 
 def test_rrt_connect_fallback_finds_a_collision_free_path():

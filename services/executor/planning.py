@@ -61,6 +61,11 @@ class PlanningError(RuntimeError):
     """The planner (or the IK before it) found no path; the text says why."""
 
 
+class UnreachableError(PlanningError):
+    """The goal pose has no collision-free IK solution inside the joint bounds: no path can reach it,
+    however long the planner searches (a caller may try a nearer goal instead)."""
+
+
 # ------------------------------------------------------------------ obstacles
 
 
@@ -378,7 +383,7 @@ def solve_ik(kin: ArmKinematics, pos: np.ndarray, rot: np.ndarray, q_seed: np.nd
     posture, where nearest-to-the-start alone kept whatever configuration the arm had wandered into.
 
     Raises:
-        PlanningError: no collision-free solution inside the joint bounds.
+        UnreachableError: no collision-free solution inside the joint bounds.
     """
     rng = rng or np.random.default_rng(0)
     lo, hi = plan_bounds(kin)
@@ -407,7 +412,7 @@ def solve_ik(kin: ArmKinematics, pos: np.ndarray, rot: np.ndarray, q_seed: np.nd
         if free:
             return min(free, key=cost)
     why = "every solution found collides" if found_in_collision else "no solution within the joint limits"
-    raise PlanningError(f"inverse kinematics for the hand at {np.round(pos, 4).tolist()} m: {why}")
+    raise UnreachableError(f"inverse kinematics for the hand at {np.round(pos, 4).tolist()} m: {why}")
 
 
 # ------------------------------------------------------------------ Cartesian limits on a joint path

@@ -472,7 +472,7 @@ class TrialRunner:
         while starts < TRANSPORT_ATTEMPTS:  # a planned path that brushed something: plan again from there
             to_above = step("to_above", self._run(abort, "transport", target=above, obstacles=seen,
                                                   timeout_s=TRANSPORT_S))
-            if to_above.event == "failure" and "inverse kinematics" in to_above.message and nearer:
+            if to_above.event == "failure" and to_above.measurements.get("unreachable") and nearer:
                 above = nearer.pop(0)  # out of reach (a tall object's tilted approach): come down from nearer
                 continue
             if to_above.event != "collision":

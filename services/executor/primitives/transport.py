@@ -44,6 +44,7 @@ from services.executor.planning import (
     JointPlanner,
     Plan,
     PlanningError,
+    UnreachableError,
     joint_bounds_for_cartesian_limits,
     parse_obstacles,
 )
@@ -494,8 +495,11 @@ class Transport(Primitive):
                 self._twist, self._acc = np.zeros(6), np.zeros(6)
             return self._twist_command()
         if isinstance(result, PlanningError):
+            # unreachable: 1 when the goal has no IK solution (a caller may try a nearer goal), 0 when no
+            # path was found to a goal that has one
             return Outcome(BaseEvent.FAILURE.value, f"transport: planning failed: {result}",
-                           measurements={"leg": float(self.leg), "plans": self.measurements["plans"]})
+                           measurements={"leg": float(self.leg), "plans": self.measurements["plans"],
+                                         "unreachable": float(isinstance(result, UnreachableError))})
         self.measurements["plan_waypoints"] = float(len(result.waypoints))
         self.planner_backend = result.backend
         self.phase = "executing"
