@@ -324,7 +324,7 @@ def test_touching_flat_objects_are_cut_apart_where_the_cluster_is_lowest():
     centres = [P.horizontal_frame(pts[labels == i])[0] for i in range(2)]
     for t in truth:
         assert min(np.hypot(*(cc - t)) for cc in centres) < CUT_CENTRE_TOL_M, (t, centres)
-    # one object, as long as the hammer, or as wide as the roll of tape (a 10 cm ring), is not cut
+    # one object, as long as the hammer, or a 10 cm ring (wider than the roll of tape), is not cut
     hammer_alone = _block(rng, [0.5, 0.0, 0.78], [0.06, 0.015, 0.012])
     a, r = rng.uniform(0, 2 * math.pi, 3000), np.sqrt(rng.uniform(0.038**2, 0.05**2, 3000))
     tape = np.column_stack([0.5 + r * np.cos(a), r * np.sin(a), rng.uniform(0.75, 0.8, 3000)])

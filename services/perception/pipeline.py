@@ -68,7 +68,7 @@ TOP_PART_OFFSET_M = 0.025
 CENTRE_RADIUS_M = 0.01
 #: A cluster whose footprint is longer than this, or wider than MAX_OBJECT_WIDTH_M, is touching objects and
 #: is cut in two, m: the scenarios' longest objects lie within 12 cm (the toy hammer, the stapler), the
-#: widest within 10 cm (the roll of tape, seen up to 1 cm wider); merged pairs in the box measured
+#: widest within 10 cm (a 10 cm ring was seen up to 1 cm wider); merged pairs in the box measured
 #: 14.5 x 12.3 to 19 x 10 cm (Dec. 2026), and grasps at their middle, between the objects, met nothing
 #: (5 times in a run).
 MAX_OBJECT_LENGTH_M = 0.15
