@@ -93,12 +93,15 @@ def test_the_cli_selects_subsets_and_refuses_a_trial_of_another_experiment():
         select_trials(Args)
 
 
-def test_the_cli_refuses_a_bound_under_one_naming_it(tmp_path, capsys):
+def test_the_cli_refuses_a_value_out_of_bounds_naming_it(tmp_path, capsys):
     from common import cli
 
     for flag in ("--looks", "--cells", "--max-attempts"):
         assert cli.main(["experiment", "empty_box", flag, "0", "-o", str(tmp_path / "run")]) == 2
         assert f"{flag} 0" in capsys.readouterr().err
+    for period in ("1", "11"):
+        assert cli.main(["experiment", "grasp", "--period-ms", period, "-o", str(tmp_path / "run")]) == 2
+        assert f"--period-ms {period}: not in [2, 10] ms" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()  # refused before anything was written
 
 
@@ -347,7 +350,7 @@ def test_a_trial_that_cannot_be_run_is_recorded_as_error_without_a_restart(tmp_p
 
 
 class ResumeArgs:
-    name, seed, output = "grasp", 0, None
+    name, seed, output, period_ms = "grasp", 0, None, 4
 
 
 def _first_part(tmp_path, ts, dies):
@@ -403,6 +406,10 @@ def test_resume_refuses_another_experiment_or_seed_and_a_missing_run(tmp_path):
     args.seed, args.name = 0, "ablation"
     with pytest.raises(ValueError, match="experiment 'grasp', not 'ablation'"):
         resume(args, tmp_path, {}, ts)
+    args.name, args.period_ms = "grasp", 8  # a run at 4 ms (the runs before the flag, too) goes on at 4 only
+    with pytest.raises(ValueError, match="period_ms 4, not 8"):
+        resume(args, tmp_path, {}, ts)
+    args.period_ms = 4
     args.output, args.name = tmp_path / "nowhere", "grasp"
     with pytest.raises(ValueError, match="cannot read results"):
         resume(args, tmp_path / "nowhere", {}, ts)

@@ -24,6 +24,7 @@ from pathlib import Path
 import zenoh
 
 from common import keys
+from services.experiment.protocol import PERIOD_MS
 from services.launcher import compose
 from services.launcher.supervisor import Options, Supervisor
 
@@ -35,8 +36,6 @@ EMBODIMENT = f"torso/{SIDE}"
 SERVICES = ("sim", "perception", f"arm-{SIDE}", f"hand-{SIDE}", f"executor-{SIDE}")
 #: Their liveliness names (``keys.alive(cell, name)``).
 ALIVE_NAMES = SERVICES
-#: Control period of the cells, ms (compose's default: seven processes keep up on two cores).
-PERIOD_MS = 4
 #: Wall seconds for a cell's services to come up (five processes importing MuJoCo on shared cores).
 UP_TIMEOUT_S = 300.0
 #: Wall seconds for the router to come up.
@@ -131,12 +130,15 @@ class LocalCell:
         endpoint: the run's router.
         log: the services' output file.
         scenario: the sim's first scenario (every trial resets to its own).
+        period_ms: the control period, ms.
     """
 
     restartable = True
 
-    def __init__(self, cell: str, endpoint: str, log: Path, scenario: str = "grasp_cylinder"):
+    def __init__(self, cell: str, endpoint: str, log: Path, scenario: str = "grasp_cylinder",
+                 period_ms: int = PERIOD_MS):
         self.cell, self.endpoint, self.log_path, self.scenario = cell, endpoint, log, scenario
+        self.period_ms = period_ms
         self.starts = 0
         self._sup: Supervisor | None = None
         self._thread: threading.Thread | None = None
@@ -146,7 +148,7 @@ class LocalCell:
     def start(self) -> None:
         env = child_env({"MP_CELL": self.cell, "MP_CONNECT": self.endpoint, "MP_CLOCK": "lockstep",
                          "MP_SIM_WAIT_MEMBERS": "2", "MP_SCENARIO": self.scenario, "MP_SEED": "0",
-                         "MP_PERIOD_MS": str(PERIOD_MS), "MP_CAMERA_HZ": "0"})
+                         "MP_PERIOD_MS": str(self.period_ms), "MP_CAMERA_HZ": "0"})
         project, services = cell_services(env)
         self._out = open(self.log_path, "a", buffering=1)  # noqa: SIM115 -- closed in stop()
         self._stop = threading.Event()

@@ -32,13 +32,16 @@ import zenoh
 
 from common.config import zenoh_config
 from services.experiment import protocol, results
-from services.experiment.cells import LocalCell, RemoteCell, Router
+from services.experiment.cells import PERIOD_MS, LocalCell, RemoteCell, Router
 from services.experiment.empty_box import MAX_ATTEMPTS as EMPTY_BOX_LOOKS
 from services.experiment.harness import MAX_ATTEMPTS, Harness, Progress
 from services.experiment.trial import TrialRunner, stop_live_recorders
 
 EXPERIMENTS = tuple(protocol.EXPERIMENTS)
 CELL_PREFIX = "exp"
+#: The control periods a run may ask for, ms (whole 1 ms physics steps): under 2 ms the cells do not keep
+#: up on two cores; over 10 ms the grasp's contact stop and the drivers' watchdogs were never measured.
+PERIOD_MIN_MS, PERIOD_MAX_MS = 2, 10
 
 
 def say(text: str) -> None:
@@ -70,6 +73,9 @@ def add_parser(subparsers) -> None:
                         "recorded, and those recorded as error); the same experiment and --seed")
     p.add_argument("--max-attempts", type=int, default=MAX_ATTEMPTS,
                    help="starts of a trial whose cell keeps dying before it is recorded as error")
+    p.add_argument("--period-ms", type=int, default=PERIOD_MS,
+                   help=f"the cells' control period, ms, {PERIOD_MIN_MS} to {PERIOD_MAX_MS} (default "
+                        f"{PERIOD_MS}): fewer ticks a sim second, so less wall time a trial")
     p.add_argument("--looks", type=int, default=None,
                    help="empty_box: looks before a run ends unemptied (default per strategy: "
                         + ", ".join(f"{k} {v}" for k, v in EMPTY_BOX_LOOKS.items()) + ")")
@@ -124,6 +130,9 @@ def main(args: argparse.Namespace) -> int:
         say(f"--cells {args.cells}, --max-attempts {args.max_attempts} and --looks {args.looks} must be at "
             "least 1")
         return 2
+    if not PERIOD_MIN_MS <= args.period_ms <= PERIOD_MAX_MS:
+        say(f"--period-ms {args.period_ms}: not in [{PERIOD_MIN_MS}, {PERIOD_MAX_MS}] ms")
+        return 2
     if args.name == "report":
         if args.output is None:
             say("report: give the results directory with -o DIR")
@@ -145,7 +154,8 @@ def main(args: argparse.Namespace) -> int:
     out = args.output or Path("runs") / f"experiment-{args.name}-{stamp}"
     header = {"experiment": args.name, "command": command_line(getattr(args, "argv", None)),
               "run_seed": args.seed, "trials_per_cell": args.trials, "planned": len(trials),
-              "host": socket.gethostname(), "started": results.now_iso(), "commit": source_commit()}
+              "host": socket.gethostname(), "started": results.now_iso(), "commit": source_commit(),
+              "period_ms": args.period_ms}
     kept: list[dict] = []
     if args.resume:
         try:
@@ -174,7 +184,8 @@ def resume(args: argparse.Namespace, out: Path, header: dict, trials: list[proto
     if args.output is None:
         raise ValueError("--resume: give the run's directory with -o DIR")
     prior = results.load(out / results.RESULTS_FILE)
-    for key, mine in (("experiment", args.name), ("run_seed", args.seed)):
+    prior.setdefault("period_ms", PERIOD_MS)  # runs before the flag ran at the default
+    for key, mine in (("experiment", args.name), ("run_seed", args.seed), ("period_ms", args.period_ms)):
         if prior.get(key) != mine:
             raise ValueError(f"--resume: {out} is a run of {key} {prior.get(key)!r}, not {mine!r}")
     kept = [r for r in prior["trials"] if r["outcome"] != "error"]
@@ -240,8 +251,12 @@ def make_cells(args: argparse.Namespace, n: int, endpoint: str, out: Path) -> li
         default = tuple(f"{CELL_PREFIX}{i}" for i in range(args.first, args.first + n))
         names = _split(args.cell_names) or default
         return [RemoteCell(name) for name in names[:n]]
-    return [LocalCell(f"{CELL_PREFIX}{i}", endpoint, out / "logs" / f"cell-{CELL_PREFIX}{i}.log")
-            for i in range(args.first, args.first + n)]
+    return local_cells(args, range(args.first, args.first + n), endpoint, out)
+
+
+def local_cells(args: argparse.Namespace, indices, endpoint: str, out: Path) -> list[LocalCell]:
+    return [LocalCell(f"{CELL_PREFIX}{i}", endpoint, out / "logs" / f"cell-{CELL_PREFIX}{i}.log",
+                      period_ms=args.period_ms) for i in indices]
 
 
 def serve_cells(args: argparse.Namespace) -> int:
@@ -250,8 +265,7 @@ def serve_cells(args: argparse.Namespace) -> int:
     (out / "logs").mkdir(parents=True, exist_ok=True)
     router = None if args.router else Router(out / "logs" / "router.log", listen="tcp/0.0.0.0:7447")
     endpoint = args.router or router.endpoint
-    cells = [LocalCell(f"{CELL_PREFIX}{i}", endpoint, out / "logs" / f"cell-{CELL_PREFIX}{i}.log")
-             for i in range(args.first, args.first + args.cells)]
+    cells = local_cells(args, range(args.first, args.first + args.cells), endpoint, out)
     stop = threading.Event()
     try:
         with zenoh.open(zenoh_config("peer", connect=[endpoint])):

@@ -53,6 +53,9 @@ CAP_PLACE_TOL_M = 0.05
 #: ... and this far at least from the bottle's axis (m, across).
 CAP_AWAY_M = 0.10
 
+#: The cells' control period by default, ms (compose's default: seven processes keep up on two cores).
+PERIOD_MS = 4
+
 #: The approach error of the grasp's error condition (``approach_vector``'s ``error`` option):
 #: U(0, 5) cm on each axis and U(0, 15) deg about each axis (Sec. 3.4.1).
 ERROR = "sec_3_4_1"

@@ -184,7 +184,8 @@ def render_report(doc: dict[str, Any], plots: list[str] | None = None) -> str:
     restarts = doc.get("restarts", sum(r.get("restarts", 0) for r in records))
     lines += [f"- trials: {len(records)}"
               + (f" of {doc['planned']}" if doc.get("planned") and doc["planned"] != len(records) else "")
-              + f", on {doc.get('cells', '?')} cell(s); run seed {doc.get('run_seed', '?')}",
+              + f", on {doc.get('cells', '?')} cell(s); run seed {doc.get('run_seed', '?')}; control period "
+              + f"{doc.get('period_ms', protocol.PERIOD_MS)} ms",
               f"- cell restarts (a cell that died under a trial, the trial run again): {restarts}",
               ]
     if t:
