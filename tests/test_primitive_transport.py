@@ -330,6 +330,18 @@ def test_an_unreachable_target_fails_with_the_reason():
     assert run.outcome.measurements["unreachable"] == 1.0
 
 
+def test_a_goal_inside_an_obstacle_is_unreachable_and_the_error_names_what_is_in_the_way():
+    kin = ArmKinematics.from_cell("right")
+    q0 = np.array(InProcessCell("empty").tick_of("right").arm.q)
+    pos, rot = kin.hand_pose(q0)
+    goal = pos + np.array([0.0, 0.0, -0.25])  # the palm inside a slab, its fingers through it
+    slab = planning.parse_obstacles([{"type": "box", "center": goal.tolist(), "half_size": [0.1, 0.1, 0.03]}])
+    planner = planning.JointPlanner(kin, slab, backend="rrt-connect")
+    with pytest.raises(planning.UnreachableError, match=r"every solution found collides \(\d+ of \d+: "
+                                                        r"right_\w+ on plan_obstacle_0\)"):
+        planner.plan(q0, goal, rot)
+
+
 def test_rrt_connect_fallback_finds_a_collision_free_path():
     kin = ArmKinematics.from_cell("right")
     obstacles = planning.parse_obstacles([{"type": "box", "center": [0.6, -0.2, 0.9],

@@ -21,6 +21,7 @@ base frame (= the MuJoCo world frame).
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import os
@@ -398,7 +399,7 @@ def solve_ik(kin: ArmKinematics, pos: np.ndarray, rot: np.ndarray, q_seed: np.nd
               [np.clip(seed0 + rng.normal(0.0, NEAR_SEED_SIGMA_RAD, seed0.shape), lo, hi)
                for _ in range(NEAR_SEEDS)],
               [rng.uniform(lo, hi) for _ in range(restarts)]]
-    found_in_collision = False
+    hits: list[tuple[str, str]] = []  # the pair that touches, for each solution found in collision
     for seeds in rounds:
         free = []
         for seed in seeds:
@@ -408,10 +409,13 @@ def solve_ik(kin: ArmKinematics, pos: np.ndarray, rot: np.ndarray, q_seed: np.nd
             if collision is None or not collision.in_collision(q):
                 free.append(q)
             else:
-                found_in_collision = True
+                hits.append(collision.last_hit)
         if free:
             return min(free, key=cost)
-    why = "every solution found collides" if found_in_collision else "no solution within the joint limits"
+    why = "no solution within the joint limits"
+    if hits:  # the commonest pair says what is in the way (the other arm, the table, an obstacle)
+        (a, b), n = collections.Counter(hits).most_common(1)[0]
+        why = f"every solution found collides ({n} of {len(hits)}: {a} on {b})"
     raise UnreachableError(f"inverse kinematics for the hand at {np.round(pos, 4).tolist()} m: {why}")
 
 
