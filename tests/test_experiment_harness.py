@@ -14,7 +14,7 @@ import threading
 import numpy as np
 import pytest
 
-from common.geometry import rot_to_quat
+from common.geometry import quat_to_rot, rot_to_quat
 from services.experiment import protocol, results
 from services.experiment.cli import select_trials
 from services.experiment.harness import Harness, Progress, eta_text
@@ -211,6 +211,43 @@ def test_the_report_puts_table_3_3_beside_the_chapters_and_draws_the_plots(tmp_p
     for png in ("fig_3_16a.png", "fig_3_16b.png", "table_3_3.png"):
         assert (tmp_path / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert f"]({png})" in report
+
+
+def _looked(record: dict, approach_xyz, quat, centroid_xy, top_z: float = 0.8) -> dict:
+    """``record`` with a look step whose outputs are that approach pose and that object."""
+    out = {"approach": [*approach_xyz, *quat], "centroid": [*centroid_xy, top_z - 0.02], "top_z": top_z}
+    return {**record, "steps": [{"step": "look", "event": "found", "outputs": out}]}
+
+
+def test_the_approach_offset_is_measured_at_the_objects_top_along_the_approach():
+    r = results.record(protocol.make_trial("grasp", "robust+error", "mug", 0, 0), 0, _result("stable"), 1)
+    down = (0.0, 1.0, 0.0, 0.0)  # hand z straight down
+    tip_over = 0.8 + 0.015 + results.GRASP_FINGERTIP_M  # the fingertips 1.5 cm over the top
+    assert results.approach_offset_m(_looked(r, (0.53, 0.04, tip_over), down, (0.5, 0.0))) \
+        == pytest.approx(0.05)
+    # tilted 10 deg about the base x, the hand over the centroid: the fingertips' centre is 14.4 cm x
+    # sin(10 deg) off it, and the line goes on 1.5 cm further down to the top
+    a = math.radians(10.0)
+    tilted = (-math.sin(a / 2), math.cos(a / 2), 0.0, 0.0)  # (w, x, y, z) of Rx(pi + a)
+    z = quat_to_rot(tilted)[:, 2]
+    tips = np.array([0.5, 0.0, tip_over]) + results.GRASP_FINGERTIP_M * z
+    expected = abs((tips + (0.8 - tips[2]) / z[2] * z)[1])
+    got = results.approach_offset_m(_looked(r, (0.5, 0.0, tip_over), tilted, (0.5, 0.0)))
+    assert got == pytest.approx(expected) and got > results.GRASP_FINGERTIP_M * math.sin(a)
+    assert results.approach_offset_m(r) is None  # no look: nothing to measure
+
+
+def test_the_report_breaks_the_error_conditions_down_by_the_approach_offset(tmp_path):
+    doc = _fixture_doc()
+    down = (0.0, 1.0, 0.0, 0.0)
+    tip_over = 0.815 + results.GRASP_FINGERTIP_M
+    for i, r in enumerate(doc["trials"]):  # robust+error: stable 1 cm off, moved_in_hand 5 cm off
+        off = 0.01 if r["success"] else 0.05
+        doc["trials"][i] = _looked(r, (0.5 + off, 0.0, tip_over), down, (0.5, 0.0))
+    report = results.render_report(doc)
+    rows = table_rows(report, "## Under the error")
+    assert rows["0-2 cm"] == ["-", "2/2"] and rows["4-6 cm"] == ["0/4", "0/2"]  # naive+error, robust+error
+    assert rows["2-4 cm"] == ["-", "-"]
 
 
 def test_a_results_file_missing_a_field_is_named(tmp_path):

@@ -15,6 +15,9 @@ from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from common.geometry import quat_to_rot
 from services.experiment import protocol
 
 RESULTS_FILE = "results.json"
@@ -48,6 +51,11 @@ VERDICTS = tuple(dict.fromkeys(GRASP_VERDICTS + UNSCREW_VERDICTS + BOX_VERDICTS)
 #: success rate %).
 CHAPTER_TABLE_3_6 = {"random": (30.5, 284.1, 100.0), "exploration": (32.8, 334.8, 100.0),
                      "vision": (7.1, 101.4, 100.0)}
+#: The right hand's fingertips below its frame along the approach, open (m; the Barrett-like hand's, as
+#: ``approach_vector`` places them ``clearance_m`` over the object).
+GRASP_FINGERTIP_M = 0.144
+#: Bands of the approach's offset from the object (m) in the report's breakdown of the error conditions.
+OFFSET_BANDS_M = (0.0, 0.02, 0.04, 0.06)
 #: The unscrew outcomes in which the cap came off its thread.
 UNSCREWED = ("cap_placed", "cap_unscrewed")
 
@@ -201,6 +209,7 @@ def render_report(doc: dict[str, Any], plots: list[str] | None = None) -> str:
     elif experiment == "grasp":
         lines += _table_3_3(conds, counts)
         lines += _fig_3_16(records, conds)
+        lines += _by_offset(records, conds)
     else:
         lines += _overall(conds, counts, f"Overall ({experiment})")
         lines += _per_object_table(records, conds)
@@ -407,6 +416,48 @@ def _fig_3_16(records: list[dict[str, Any]], conds: list[str]) -> list[str]:
     lines += ["The chapter's Fig. 3.16, as its text describes it (the bars are only in the figure):", ""]
     lines += [f"> {n}" for n in CHAPTER_FIG_3_16_NOTES]
     return [*lines, ""]
+
+
+def approach_offset_m(record: dict[str, Any]) -> float | None:
+    """How far the trial's approach pointed from the object: the horizontal distance (m), at the height of
+    the object's top, from the perceived centroid to the line along the approach through the open
+    fingertips' centre (its error included); None for a trial without a look's outputs."""
+    steps = record.get("steps") or []
+    out = steps[0].get("outputs") if steps and steps[0].get("step") == "look" else None
+    if not out or "approach" not in out or "centroid" not in out or "top_z" not in out:
+        return None
+    a = np.asarray(out["approach"], dtype=float)
+    z = quat_to_rot(a[3:])[:, 2]
+    if abs(z[2]) < 1e-6:
+        return None
+    tips = a[:3] + GRASP_FINGERTIP_M * z
+    at_top = tips + (float(out["top_z"]) - tips[2]) / z[2] * z
+    return float(np.linalg.norm(at_top[:2] - np.asarray(out["centroid"][:2], dtype=float)))
+
+
+def _by_offset(records: list[dict[str, Any]], conds: list[str]) -> list[str]:
+    """Success of the error conditions by how far the approach pointed from the object."""
+    err = [c for c in conds if c.endswith("+error")]
+    bands = [*zip(OFFSET_BANDS_M, (*OFFSET_BANDS_M[1:], math.inf), strict=True)]
+    cells: dict[tuple[str, int], list[bool]] = defaultdict(list)
+    for r in records:
+        off = approach_offset_m(r) if r["condition"] in err else None
+        if off is None or r["outcome"] in ("approach_failed", "no_approach", "error"):
+            continue
+        band = max(i for i, (lo, _) in enumerate(bands) if off >= lo)
+        cells[(r["condition"], band)].append(bool(r["success"]))
+    if not cells:
+        return []
+    name = [f"{lo * 100:.0f}-{hi * 100:.0f} cm" if hi < math.inf else f"{lo * 100:.0f} cm and more"
+            for lo, hi in bands]
+    lines = ["## Under the error: success by where the approach pointed", "",
+             "| offset | " + " | ".join(err) + " |", "|---|" + "---:|" * len(err)]
+    for i, label in enumerate(name):
+        row = [f"{sum(cells[(c, i)])}/{len(cells[(c, i)])}" if cells[(c, i)] else "-" for c in err]
+        lines.append(f"| {label} | " + " | ".join(row) + " |")
+    return [*lines, "", "The offset: the horizontal distance, at the height of the object's top, from the "
+            "perceived centroid to the line along the approach (its error included) through the open "
+            "fingertips' centre; the trials that reached their approach.", ""]
 
 
 def _outcomes(records: list[dict[str, Any]], conds: list[str]) -> list[str]:
