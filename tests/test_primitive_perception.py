@@ -18,7 +18,7 @@ from common import keys
 from common.geometry import down_rotation, quat_to_rot, rot_to_quat
 from common.messages import CapReply, DetectReply, ObjectCluster
 from services.executor.harness import InProcessCell
-from services.executor.primitive import ParamError, Registry
+from services.executor.primitive import ParamError, Registry, make_params
 from services.executor.primitives.perception import ACROSS_TURN_RAD, FINGERTIP_M, DetectCap, DetectObjects
 
 HELD_STILL_M = 1e-3  # the hand moves less than this while the primitive waits for the answer
@@ -273,6 +273,36 @@ def test_vision_strategy_with_the_chapters_error_stays_within_its_ranges():
         reg = Registry()
         reg.register(ApproachVector)
         reg.create("approach_vector", {"strategy": "exploration"}, InProcessCell("empty").embodiment("right"))
+
+
+def test_a_given_error_offset_is_applied_as_it_is_whatever_the_seed_and_stamp():
+    from services.executor.primitives.strategies import ApproachVector
+
+    given = [0.01, -0.02, 0.03, 0.1, -0.05, 0.0]
+    outs = []
+    for seed, stamp in ((0, 1), (7, 99)):
+        port = ScriptedPort(DetectReply(stamp_ns=stamp, clusters=(cluster(0.5, 0.0, 0.82),)))
+        out = run(ApproachVector, {"strategy": "vision", "error": "sec_3_4_1", "error_offset": given,
+                                   "seed": seed, "pick": "nearest"}, port)[0].outcome
+        assert out.event == "found", out.message
+        assert list(out.outputs["error_m"]) + list(out.outputs["error_rad"]) == pytest.approx(given)
+        outs.append(out.outputs["approach"])
+    assert outs[0] == pytest.approx(outs[1])  # the same approach: nothing drawn
+    with pytest.raises(ParamError, match="error_offset"):
+        make_params(ApproachVector.Params, {"error_offset": [0.0, 0.0, 0.0]})
+
+
+def test_a_trials_error_is_drawn_from_its_own_seed_within_the_chapters_ranges():
+    from services.experiment import protocol
+    from services.experiment.trial import trial_error
+
+    trials = protocol.trials("grasp", 3, 0, ("mug", "ball"), ("robust+error", "robust"))
+    errors = {t.id: trial_error(t) for t in trials}
+    assert all(e is None for tid, e in errors.items() if "/robust/" in tid)
+    drawn = [np.array(e) for tid, e in errors.items() if "+error" in tid]
+    assert len({tuple(e) for e in drawn}) == len(drawn) == 6  # one per trial
+    assert all(np.all(np.abs(e[:3]) <= 0.05) and np.all(np.abs(e[3:]) <= math.radians(15)) for e in drawn)
+    assert [trial_error(t) for t in trials] == list(errors.values())  # again, the same
 
 
 def test_an_elongated_object_is_always_approached_across_its_narrow_side():

@@ -219,9 +219,10 @@ def render_report(doc: dict[str, Any], plots: list[str] | None = None) -> str:
     lines += ["Any trial runs again alone: `mp experiment "
               f"{experiment} --seed {doc.get('run_seed', 0)} --trial ID` (ID as in results.json, e.g. "
               f"`{records[0]['id'] if records else 'grasp/robust/cylinder/00'}`): the same object pose (the "
-              "scenario seed) and the same approach seed (`approach_vector` draws its error from that seed "
-              "and the sim stamp it starts at, so the error itself is recorded per trial, `error_m` and "
-              "`error_deg`, not replayed).  Each trial's MCAP trace is `traces/<stem>.mcap` "
+              "scenario seed) and the same approach error, drawn from the trial's approach seed (runs made "
+              "before Dec. 22, 2026 drew it with the sim's stamp as well, and do not replay it; every run "
+              "records it in the look's outputs, `error_m` and `error_rad`).  Each trial's MCAP trace is "
+              "`traces/<stem>.mcap` "
               "(`mp trace info FILE`).", ""]
     return "\n".join(lines)
 

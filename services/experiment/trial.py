@@ -46,6 +46,7 @@ from common.service import Bus
 from services.broker.bus_executor import BusExecutor
 from services.broker.runner import NodeResult, PlanRun
 from services.executor.cli import run_primitive
+from services.executor.primitives import approach_error
 from services.experiment import empty_box, protocol
 from services.experiment.box_truth import box_of, objects_in_box
 from services.experiment.cells import EMBODIMENT, ROOT, SIDE, AliveWatch, child_env
@@ -342,6 +343,17 @@ def unscrew_verdict(after_turn: dict[str, Any], at_end: dict[str, Any], place_xy
     return True, "cap_placed" if placed else "cap_unscrewed"
 
 
+def trial_error(trial: protocol.Trial) -> list[float] | None:
+    """The approach error of ``trial`` (its condition's), drawn from its approach seed alone: (dx, dy, dz)
+    m then a rotation vector (3,) rad, as ``approach_vector``'s ``error_offset``; None without one.  Drawn
+    here, not by the primitive from its seed and the sim's stamp, so that the trial run again alone has
+    the same error."""
+    if trial.spec.error == "none":
+        return None
+    dp, dr = approach_error.draw(np.random.default_rng(trial.approach_seed), trial.spec.error)
+    return [*dp.tolist(), *dr.tolist()]
+
+
 def nearer_waypoint(approach: list[float], above: list[float], f: float) -> list[float]:
     """The pose ``f`` of the way from ``approach`` to ``above`` (both (x, y, z, qw, qx, qy, qz), m; the
     same orientation), in ``above``'s orientation."""
@@ -457,8 +469,9 @@ class TrialRunner:
         spec = trial.spec
         steps, metrics, step, finish = self._begin(trial, abort)
 
-        look = step("look", self._run(abort, "approach_vector", strategy="vision", error=spec.error,
-                                      seed=trial.approach_seed, above_m=ABOVE_M, timeout_s=APPROACH_VECTOR_S))
+        look = step("look", self._run(abort, "approach_vector", strategy="vision", seed=trial.approach_seed,
+                                      error_offset=trial_error(trial), above_m=ABOVE_M,
+                                      timeout_s=APPROACH_VECTOR_S))
         if look.event != "found":
             return finish("no_approach")
         out = json.loads(look.outputs_json)

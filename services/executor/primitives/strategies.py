@@ -82,6 +82,11 @@ class ApproachVectorParams:
                                     "over the walls (None: bounds_max z); vision: the lowest it may be "
                                     "(None: no floor)")
     error: str = param("none", choices=tuple(ERRORS), doc="the chapter's approach error added (see module)")
+    error_offset: tuple[float, ...] | None = param(
+        None, length=6, lo=-1.0, hi=1.0,
+        doc="an error given instead of drawn: (dx, dy, dz) m in the base frame, then a rotation vector "
+            "(3,) rad about the hand's axes, as ``error``'s draws are; an experiment's trial draws it from "
+            "its own seed, so that it runs again alone with the same error")
     seed: int = param(0, lo=0, hi=2**31 - 1, doc="seed of the draws (with the tick's stamp)")
     pick: str = param("random", choices=PICKS,
                       doc="vision: which cluster (the chapter's: random; see detect_objects' pick)")
@@ -269,7 +274,11 @@ class ApproachVector(Primitive):
 
     def _found(self, hand: np.ndarray, rot: np.ndarray, what: str, **extra) -> Outcome:
         """``found`` with the hand pose (``hand`` (3,) m, ``rot`` (3, 3)), the chapter's error added."""
-        dp, dr = approach_error.draw(self.rng, self.params.error)
+        given = self.params.error_offset
+        if given is None:
+            dp, dr = approach_error.draw(self.rng, self.params.error)
+        else:
+            dp, dr = np.array(given[:3], dtype=float), np.array(given[3:], dtype=float)
         hand, rot = approach_error.apply(hand, rot, dp, dr)
         approach = _pose(hand, rot)
         above = _pose(hand + [0.0, 0.0, self.params.above_m], rot)
