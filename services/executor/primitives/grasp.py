@@ -562,7 +562,7 @@ class Grasp(Primitive):
             sign = -1 if fz <= -p.force_threshold_n else (1 if fz >= p.force_threshold_n else 0)
             if sign == 0 and p.sliding_seek and self._travel(tick) < p.max_distance_m:
                 sign = 1
-            if sign < 0 <= self.last_sign:  # one correction: the hand backed off a push
+            if sign != 0 and sign != self.last_sign:
                 self.corrections["sliding"] += 1
             self.last_sign = sign
             v = sign * p.correction_velocity_m_s * self.direction
