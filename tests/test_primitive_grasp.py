@@ -209,33 +209,6 @@ def test_an_alignment_that_reverses_halves_its_step_and_ends_once_it_is_small():
     assert prim.corrections["alignment"] == len(steps) < p.max_alignments
 
 
-@pytest.mark.parametrize("seek", [True, False])
-def test_the_sliding_grasp_comes_forward_when_no_contact_force_is_felt(seek):
-    """Fig. 3.5(b): the contact lost while the fingers close, the hand comes forward (``sliding_seek``);
-    Eq. 3.2 as printed holds it still.  Both back off from a push and stop seeking past MAX_DISTANCE."""
-    cell = InProcessCell("empty")
-    p = make_params(GraspParams, {"sliding_seek": seek})
-    prim = Grasp(p, CommonParams(), cell.embodiment("right"))
-    t = cell.tick_of("right")
-    prim.initialise(t)
-    prim.start_pos = np.array(t.arm.ee_pose[:3])
-    prim._start_sliding(t)
-
-    def hand_vz(fz: float, k: int) -> float:  # the commanded velocity along the grasp direction, m/s
-        arm = dataclasses.replace(t.arm, wrench=(0.0, 0.0, fz, 0.0, 0.0, 0.0))
-        for i in range(50):  # past the ramp's acceleration limit
-            out = prim.update(Tick(tick=t.tick + k + i, stamp_ns=t.stamp_ns + (k + i) * 4_000_000,
-                                   hand=t.hand, arm=arm))
-        assert prim.phase == "sliding"
-        return float(np.dot(out.twist[:3], p.grasp_direction))
-
-    free = hand_vz(-0.5, 0)  # in the dead band: nothing pushes
-    assert free == pytest.approx(p.correction_velocity_m_s if seek else 0.0, abs=1e-3)
-    assert hand_vz(-3.0, 100) == pytest.approx(-p.correction_velocity_m_s, abs=1e-3)  # pushed: back off
-    prim.start_pos = prim.start_pos - quat_to_rot(t.arm.ee_pose[3:])[:, 2] * (p.max_distance_m + 0.01)
-    assert hand_vz(-0.5, 200) == pytest.approx(0.0, abs=1e-3)  # come as far as allowed: hold
-
-
 @pytest.mark.slow
 def test_alignment_switch_off_fires_no_alignment():
     cell, run = run_grasp("grasp_cylinder", offset_m=OFFSET_M, alignment=False)

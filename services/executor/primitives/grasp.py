@@ -137,11 +137,6 @@ class GraspParams:
     slide_timeout_s: float = param(8.0, unit="s", lo=0.5, hi=60.0, doc="longest sliding grasp")
     alignment: bool = param(True, doc="enable the alignment correction (Eq. 3.1)")
     sliding: bool = param(True, doc="enable the sliding correction (Eq. 3.2); off = the arm holds still")
-    sliding_seek: bool = param(
-        True, doc="in Eq. 3.2's dead band (no contact force), come forward at V_z, as the chapter's text "
-                  "and Fig. 3.5(b) have it ('because no contact force is detected, the arm moves "
-                  "forward'), until the travel reaches MAX_DISTANCE; off: hold still there, as Eq. 3.2 is "
-                  "printed (a fingertip that touched an object's edge then closed over its top)")
     finger_lost: bool = param(True, doc="enable the finger-lost correction")
     force_adaptation: bool = param(True, doc="enable the force adaptation")
 
@@ -461,22 +456,12 @@ class Grasp(Primitive):
         th = self.params.force_threshold_n
         return float(np.linalg.norm(w[:3])) >= th or any(f.force_n >= th for f in tick.hand.fingers)
 
-    def _travel(self, tick: Tick) -> float:
-        """How far the hand has come along the grasp direction since the approach began, m."""
-        return float(np.dot(np.asarray(tick.arm.ee_pose[:3]) - self.start_pos, self._base_direction(tick)))
-
     def _approach(self, tick: Tick, w: np.ndarray) -> Commands | Outcome:
         p = self.params
-        self.travel = self._travel(tick)
+        self.travel = float(np.dot(np.asarray(tick.arm.ee_pose[:3]) - self.start_pos,
+                                   self._base_direction(tick)))
         self.measurements["travel_m"] = self.travel
         self.contact_ticks = self.contact_ticks + 1 if self._contact(tick, w) else 0
-        # the firmest wrench of the contact counts from its first tick: over the bus the stop arrives a
-        # few ticks after the impact, and the wrench read once the hand is at rest had lost its lever
-        # (a fingertip on a block's edge: 5.7 N at 4.9 cm while arriving, 2.0 N at 1.3 cm at rest)
-        if self.contact_ticks:
-            self._keep_peak(w)
-        else:
-            self.touch_peak = None
         if self.contact_ticks >= CONTACT_TICKS:
             self.contact_ticks = 0
             if not self.any_contact:
@@ -489,16 +474,12 @@ class Grasp(Primitive):
         v = p.approach_velocity_m_s * self.direction
         return self.ramp(_keep_line(tick, self.origin, self.direction, v))
 
-    def _keep_peak(self, w: np.ndarray) -> None:
-        """Keep ``w`` as the contact's firmest wrench so far if it is: (|F| N, Fz N, Ty N m)."""
-        force = float(np.linalg.norm(w[:3]))
-        if self.touch_peak is None or force > self.touch_peak[0]:
-            self.touch_peak = (force, float(w[2]), float(w[4]))
-
     def _touch(self, tick: Tick, w: np.ndarray) -> Commands | Outcome:
         """Eq. 3.1's test on the firmest wrench of a fresh contact: off-centre (|T_y| > T_t) or not."""
         p = self.params
-        self._keep_peak(w)
+        force = float(np.linalg.norm(w[:3]))
+        if self.touch_peak is None or force > self.touch_peak[0]:
+            self.touch_peak = (force, float(w[2]), float(w[4]))
         if self._in_phase_s(tick) < TOUCH_SETTLE_S:
             return STOP
         self.touch_force, fz, ty = self.touch_peak
@@ -560,8 +541,6 @@ class Grasp(Primitive):
         if p.sliding:
             # Eq. 3.2: back off while the surface pushes, come forward when the contact is gone
             sign = -1 if fz <= -p.force_threshold_n else (1 if fz >= p.force_threshold_n else 0)
-            if sign == 0 and p.sliding_seek and self._travel(tick) < p.max_distance_m:
-                sign = 1
             if sign != 0 and sign != self.last_sign:
                 self.corrections["sliding"] += 1
             self.last_sign = sign
