@@ -32,7 +32,7 @@ import zenoh
 
 from common.config import zenoh_config
 from services.experiment import protocol, results
-from services.experiment.cells import PERIOD_MS, LocalCell, RemoteCell, Router
+from services.experiment.cells import LocalCell, RemoteCell, Router
 from services.experiment.empty_box import MAX_ATTEMPTS as EMPTY_BOX_LOOKS
 from services.experiment.harness import MAX_ATTEMPTS, Harness, Progress
 from services.experiment.trial import TrialRunner, stop_live_recorders
@@ -73,9 +73,9 @@ def add_parser(subparsers) -> None:
                         "recorded, and those recorded as error); the same experiment and --seed")
     p.add_argument("--max-attempts", type=int, default=MAX_ATTEMPTS,
                    help="starts of a trial whose cell keeps dying before it is recorded as error")
-    p.add_argument("--period-ms", type=int, default=PERIOD_MS,
+    p.add_argument("--period-ms", type=int, default=protocol.PERIOD_MS,
                    help=f"the cells' control period, ms, {PERIOD_MIN_MS} to {PERIOD_MAX_MS} (default "
-                        f"{PERIOD_MS}): fewer ticks a sim second, so less wall time a trial")
+                        f"{protocol.PERIOD_MS}): fewer ticks a sim second, so less wall time a trial")
     p.add_argument("--looks", type=int, default=None,
                    help="empty_box: looks before a run ends unemptied (default per strategy: "
                         + ", ".join(f"{k} {v}" for k, v in EMPTY_BOX_LOOKS.items()) + ")")
@@ -184,7 +184,7 @@ def resume(args: argparse.Namespace, out: Path, header: dict, trials: list[proto
     if args.output is None:
         raise ValueError("--resume: give the run's directory with -o DIR")
     prior = results.load(out / results.RESULTS_FILE)
-    prior.setdefault("period_ms", PERIOD_MS)  # runs before the flag ran at the default
+    prior.setdefault("period_ms", protocol.PERIOD_MS)  # runs before the flag ran at the default
     for key, mine in (("experiment", args.name), ("run_seed", args.seed), ("period_ms", args.period_ms)):
         if prior.get(key) != mine:
             raise ValueError(f"--resume: {out} is a run of {key} {prior.get(key)!r}, not {mine!r}")

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from common.geometry import quat_to_rot
+from services.executor.primitives.perception import FINGERTIP_M
 from services.experiment import protocol
 
 RESULTS_FILE = "results.json"
@@ -51,9 +52,9 @@ VERDICTS = tuple(dict.fromkeys(GRASP_VERDICTS + UNSCREW_VERDICTS + BOX_VERDICTS)
 #: success rate %).
 CHAPTER_TABLE_3_6 = {"random": (30.5, 284.1, 100.0), "exploration": (32.8, 334.8, 100.0),
                      "vision": (7.1, 101.4, 100.0)}
-#: The right hand's fingertips below its frame along the approach, open (m; the Barrett-like hand's, as
-#: ``approach_vector`` places them ``clearance_m`` over the object).
-GRASP_FINGERTIP_M = 0.144
+#: The right hand's fingertips below its frame along the approach, open (m; the Barrett-like hand's, the
+#: length ``approach_vector`` places ``clearance_m`` over the object).
+GRASP_FINGERTIP_M = FINGERTIP_M["barrett"]
 #: Bands of the approach's offset from the object (m) in the report's breakdown of the error conditions.
 OFFSET_BANDS_M = (0.0, 0.02, 0.04, 0.06)
 #: The unscrew outcomes in which the cap came off its thread.
