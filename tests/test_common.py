@@ -58,6 +58,40 @@ def test_round_trip_and_schema(name, cls):
     assert codec.type_from_encoding(codec.encoding(cls)) is cls
 
 
+@pytest.mark.parametrize("name,cls", ALL_TYPES, ids=[n for n, _ in ALL_TYPES])
+def test_fast_encoder_writes_what_json_writes(name, cls):
+    """orjson (the fast path) and json (the checked path) give the same JSON value for every type."""
+    import json
+    msg = sample_value(cls)
+    checked = json.dumps(codec.to_dict(msg), separators=(",", ":"), allow_nan=False)
+    assert json.loads(codec.encode(msg)) == json.loads(checked)
+
+
+def test_numpy_values_and_none_encode_as_json_does():
+    import numpy as np
+    msg = m.ArmHwCommand(stamp_ns=1, tick=2, side="right", qd=np.arange(7, dtype=float)[::1])
+    assert codec.decode(codec.encode(msg), m.ArmHwCommand).qd == tuple(float(i) for i in range(7))
+    strided = m.ArmHwCommand(stamp_ns=1, tick=2, side="right", qd=np.arange(14, dtype=float)[::2])
+    assert codec.decode(codec.encode(strided), m.ArmHwCommand).qd == tuple(float(i) for i in range(0, 14, 2))
+    status = dataclasses.replace(sample_value(m.ExecutionStatus), result=None)  # null: the checked path
+    assert b'"result":null' in codec.encode(status)
+    assert codec.decode(codec.encode(status), m.ExecutionStatus) == status
+
+
+def test_infinity_and_nan_in_nested_fields_are_refused():
+    finger = sample_value(m.FingerState)
+    bad = dataclasses.replace(finger, force_n=math.inf)
+    with pytest.raises(codec.CodecError, match="NaN or infinity"):
+        codec.encode(bad)
+
+
+def test_loads_reads_what_orjson_refuses():
+    assert codec.loads(b'{"a":[1,2.5]}') == {"a": [1, 2.5]}
+    assert math.isnan(codec.loads(b'{"a":NaN}')["a"])
+    with pytest.raises(ValueError):
+        codec.loads(b'{"a":')
+
+
 def test_nan_is_refused_both_ways():
     with pytest.raises(codec.CodecError, match="NaN"):
         codec.encode(m.ArmHwCommand(stamp_ns=0, tick=0, side="right", qd=(math.nan,) * 7))

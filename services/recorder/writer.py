@@ -303,7 +303,7 @@ class McapRecorder:
         if cls in (CameraSnapshot, AnnotatedImage):  # decoded in full anyway, for the Foxglove images
             snap = codec.decode(payload, cls)
             return {"stamp_ns": snap.stamp_ns}, snap
-        obj = json.loads(payload)
+        obj = codec.loads(payload)
         if not validate.checker(cls)(obj):
             codec.decode(payload, cls)  # raises with the reason; returns if the check was a false alarm
         return obj, None

@@ -4,6 +4,8 @@
   arm and two hand drivers, one commander streaming twists to the right arm),
   against the same loop inside one process without Zenoh (World + drivers +
   commander logic): the ratio is the cost of distribution;
+* the codec: encode and decode of the biggest per-tick message (a hand's tactile state), orjson's fast
+  path against the standard ``json`` the codec falls back to;
 * realtime mode at 500 Hz: sensor-to-command latency at the sim's side of the
   bus (hw state of tick k leaves the sim -> the driver's hw command for tick k
   arrives), p50 and p99, as seen by an observer peer.
@@ -148,7 +150,35 @@ def realtime_latency_ms(seconds: float = 8.0) -> tuple[float, float, int]:
     return float(np.percentile(lat, 50)), float(np.percentile(lat, 99)), len(lat)
 
 
+def _per_call_us(fn, n: int = 3000) -> float:
+    t0 = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t0) / n * 1e6
+
+
+def codec_us() -> dict:
+    """us per encode + decode of a Barrett-sized HandHwState (8 joints, 4 pads of 24 taxels)."""
+    import json
+
+    from common import codec
+    from common.messages import HandHwState
+    rng = np.random.default_rng(0)
+    msg = HandHwState(stamp_ns=123_456_789, tick=1000, side="right",
+                      joint_names=tuple(f"j{i}" for i in range(8)),
+                      q=tuple(rng.random(8)), qd=tuple(rng.random(8)), effort=tuple(rng.random(8)),
+                      pad_names=("f1", "f2", "f3", "palm"), pad_shapes=((8, 3),) * 3 + ((4, 6),),
+                      taxels=tuple(tuple(rng.random(24)) for _ in range(4)))
+    data = codec.encode(msg)
+    fast = _per_call_us(lambda: codec.decode(codec.encode(msg), HandHwState))
+    slow = _per_call_us(lambda: codec._build(HandHwState, json.loads(
+        json.dumps(codec.to_dict(msg), separators=(",", ":"), allow_nan=False).encode()), "HandHwState"))
+    return {"codec HandHwState bytes": len(data), "codec encode+decode us (orjson)": fast,
+            "codec encode+decode us (json)": slow, "codec speed-up (json / orjson)": slow / fast}
+
+
 def run() -> dict:
+    codec_figures = codec_us()
     inproc = inprocess_ticks_per_s()
     dist = distributed_lockstep_ticks_per_s()
     p50, p99, n = realtime_latency_ms()
@@ -160,6 +190,7 @@ def run() -> dict:
         "realtime 500 Hz sensor-to-command latency p50 ms": p50,
         "realtime 500 Hz sensor-to-command latency p99 ms": p99,
         "realtime latency samples": n,
+        **codec_figures,
     }
 
 
