@@ -52,25 +52,25 @@ def ns_to_s(ns: int) -> float:
     return ns / NS
 
 
-def wait_period_ns(session: zenoh.Session, cell: str, timeout_s: float = 60.0) -> int:
-    """The cell's control period, read from the first ``ClockTick`` on ``keys.clock(cell)``.
+def wait_clock(session: zenoh.Session, cell: str, timeout_s: float = 60.0) -> ClockTick:
+    """The first valid ``ClockTick`` on ``keys.clock(cell)``: the cell's period and its mode.
 
-    Services that do not own the clock (the executors) take the period from it rather than from a
-    flag that could disagree with the sim's (or a real cell's) clock.
+    Services that do not own the clock (the executors) take the period and the mode from it rather than
+    from flags that could disagree with the sim's (or a real cell's) clock.
 
     Raises:
         TimeoutError: no valid tick within ``timeout_s`` wall seconds (no clock in the cell).
     """
-    got: list[int] = []
+    got: list[ClockTick] = []
     ready = threading.Event()
 
     def on_tick(sample: zenoh.Sample) -> None:
         try:
-            period = codec.decode(sample.payload, ClockTick).period_ns
+            tick = codec.decode(sample.payload, ClockTick)
         except codec.CodecError:
             return
-        if period > 0 and not ready.is_set():
-            got.append(period)
+        if tick.period_ns > 0 and not ready.is_set():
+            got.append(tick)
             ready.set()
 
     sub = session.declare_subscriber(keys.clock(cell), on_tick)
@@ -80,6 +80,11 @@ def wait_period_ns(session: zenoh.Session, cell: str, timeout_s: float = 60.0) -
     finally:
         sub.undeclare()
     return got[0]
+
+
+def wait_period_ns(session: zenoh.Session, cell: str, timeout_s: float = 60.0) -> int:
+    """The cell's control period, ns, from its first ``ClockTick`` (:func:`wait_clock`)."""
+    return wait_clock(session, cell, timeout_s).period_ns
 
 
 class ClockWatch:

@@ -98,3 +98,22 @@ def test_harness_runs_a_primitive_against_the_real_cell():
     assert max(forces) < 2.0 + FORCE_TOL_N
     cell.settle(0.1)
     assert np.linalg.norm(cell.tick_of("right").arm.qd) < 1e-3  # left stopped
+
+
+def test_off_tick_work_is_open_until_its_future_is_done():
+    import concurrent.futures
+    import threading
+
+    from services.executor.queries import OffTick
+    work = OffTick()
+    assert not work.busy() and work.wait_idle(0.0)
+    f: concurrent.futures.Future = concurrent.futures.Future()
+    assert work.track(f) is f
+    assert work.busy() and not work.wait_idle(0.05)
+    threading.Timer(0.05, f.set_result, args=(1,)).start()
+    assert work.wait_idle(5.0) and not work.busy()
+    done: concurrent.futures.Future = concurrent.futures.Future()
+    done.set_exception(RuntimeError("failed at once"))
+    work.track(done)  # already done: never counted as open
+    assert not work.busy()
+

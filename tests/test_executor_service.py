@@ -311,3 +311,28 @@ def test_a_perceptual_primitive_asks_perception_over_the_bus_and_fails_named_wit
     _, result = run_primitive(session, CELL, SIDE, "detect_objects", {"query_timeout_s": 1.0}, 120.0)
     assert result is not None and result.event == "failure"
     assert "perception did not answer" in result.message and keys.perception_detect(CELL) in result.message
+
+
+ANSWER_DELAY_S = 0.5  # wall seconds the scripted perception takes to answer
+
+
+def test_in_lockstep_a_slow_query_takes_a_tick_of_sim_time_not_its_wall_time(cell):
+    """The executor holds the tick while the query is open, so the cell waits: the sim time the primitive
+    takes does not depend on how long perception took (a trial repeats tick for tick)."""
+    _, session, _ = cell
+    found = DetectReply(stamp_ns=1, n_points=900, clusters=(ObjectCluster(
+        centroid=(0.5, -0.2, 0.79), axes=tuple(np.eye(3).ravel().tolist()), extent=(0.06, 0.06, 0.07),
+        top_z=0.82, n_points=900, approaches=((0.5, -0.2, 0.82, 0.0, 1.0, 0.0, 0.0),)),))
+
+    def answer(query) -> None:
+        time.sleep(ANSWER_DELAY_S)  # a zenoh callback thread: the reply goes when it returns
+        send_reply(query, found)
+
+    fake = session.declare_queryable(keys.perception_detect(CELL), answer)
+    try:
+        _, result = run_primitive(session, CELL, SIDE, "detect_objects", {"pick": "largest"}, 120.0)
+    finally:
+        fake.undeclare()
+    assert result is not None and result.event == "found", result
+    # free-running, the 0.5 s wall would be hundreds of 4 ms ticks; held, the answer is in by the next one
+    assert result.ticks <= 3, f"{result.ticks} ticks ({result.duration_s:.3f} s sim) for one query"

@@ -118,8 +118,9 @@ def test_a_leg_asked_on_line_goes_straight_however_long():
     prim, run = _run(cell, "right", {"target": far, "waypoints": [up], "online_legs": 1, "timeout_s": 20.0},
                      rec)
     assert run.outcome.event == "success", run.outcome
-    assert run.phases[0] == "online" and "planning" in run.phases and prim.measurements["plans"] == 1
-    lift = np.array(rec.positions[:run.phases.index("planning")])
+    # the plan is made in the tick the lift ends (the harness waits for the planner, as a lockstep cell)
+    assert run.phases[0] == "online" and "executing" in run.phases and prim.measurements["plans"] == 1
+    lift = np.array(rec.positions[:run.phases.index("executing")])
     d = (np.array(up[:3]) - start) / np.linalg.norm(np.array(up[:3]) - start)
     off_line = (lift - start) - np.outer((lift - start) @ d, d)
     assert np.max(np.linalg.norm(off_line, axis=1)) < STRAIGHT_TOL_M
@@ -127,7 +128,8 @@ def test_a_leg_asked_on_line_goes_straight_however_long():
     _assert_at(cell, "right", far)
     cell = InProcessCell("empty")  # the same lift by default: planned
     prim, run = _run(cell, "right", {"target": up, "timeout_s": 20.0})
-    assert run.outcome.event == "success" and run.phases[0] == "planning", run.outcome
+    assert run.outcome.event == "success", run.outcome
+    assert run.phases[0] == "executing" and prim.measurements["plans"] == 1
 
 
 def test_the_approach_vector_is_the_target_when_no_target_is_given():
@@ -315,7 +317,7 @@ def test_a_far_target_is_reached_through_the_planner(side):
     target = _offset_target(cell, side, (-0.1, 0.25 * _toward_centre(side), -0.03))
     prim, run = _run(cell, side, {"target": target, "timeout_s": 20.0})
     assert run.outcome.event == "success", run.outcome
-    assert run.phases[0] == "planning" and "executing" in run.phases
+    assert run.phases[0] == "executing"  # planned at the start: the path is there by the first update
     assert prim.measurements["plans"] == 1
     assert any(c.trajectory is not None for c in run.commands)
     _assert_at(cell, side, target)
@@ -612,3 +614,17 @@ def test_a_start_within_the_clearance_may_leave_it_but_keeps_it_elsewhere():
     plan = planner.plan(q, f.hand_pos, f.hand_rot)
     end = kin.frames(np.array(plan.waypoints[-1]))
     assert np.linalg.norm(end.hand_pos - f.hand_pos) < planning.IK_POS_TOL_M
+
+
+def test_the_plan_takes_one_tick_of_the_run_whatever_its_wall_time():
+    """The harness waits at each tick for the work the primitive started off it (the planner), as a
+    lockstep executor holds the cell: the run does not depend on how fast the machine plans."""
+    cell = InProcessCell("empty")
+    target = _offset_target(cell, "right", (0.0, 0.2, -0.05))
+    _, run = _run(cell, "right", {"target": target, "planning_distance_limit_m": 0.01})
+    assert run.outcome.event == "success", run.outcome
+    assert "executing" in run.phases  # the leg was planned
+    planning = [ph for ph in run.phases if ph == "planning"]
+    # planned at the start, with the arm at rest: the path is there by the first update (free-running, the
+    # planner's wall time would be tens of ticks of the run)
+    assert len(planning) <= 1, f"{len(planning)} ticks of planning: {run.phases[:10]}"

@@ -16,11 +16,14 @@ from common.messages import HandCommand, JointTrajectoryCommand, JointVelocityCo
 from services.arm.driver import ArmDriver
 from services.arm.kinematics import ArmKinematics
 from services.executor.primitive import BaseEvent, Commands, Embodiment, Outcome, Primitive, Tick
+from services.executor.queries import NoQueries
 from services.hand.driver import HandDriver
 from services.hand.hands import kind_for_side
 from services.sim.world import World
 
 SIDES = ("right", "left")
+#: Wall seconds a run waits, at a tick, for the work its primitive started off the tick (a plan).
+WORK_WAIT_S = 120.0
 
 
 @dataclasses.dataclass
@@ -57,7 +60,7 @@ class InProcessCell:
     def embodiment(self, side: str) -> Embodiment:
         kind = kind_for_side(side, self.cell)
         return Embodiment(name=f"{self.cell}/{side}", cell="inprocess", side=side, hand_kind=kind.name,
-                          fingers=kind.fingers, period_s=self.period_s)
+                          fingers=kind.fingers, period_s=self.period_s, queries=NoQueries())
 
     def tick_of(self, side: str) -> Tick:
         arm, hand = self._states[side]
@@ -106,7 +109,12 @@ class InProcessCell:
         n_max = int(round(limit_s / self.period_s))
         ticks, commands, phases = [], [], []
         t = self.tick_of(side)
+        # work the primitive starts off the tick (its planner, its queries) takes one tick, as a lockstep
+        # executor makes it take: the run does not depend on wall time
+        port = getattr(getattr(primitive, "embodiment", None), "queries", None)
+        wait_idle = getattr(port, "wait_idle", None) or (lambda timeout_s: True)
         cmd = primitive.initialise(t)
+        wait_idle(WORK_WAIT_S)
         outcome = None
         for _ in range(n_max):
             self.apply(side, cmd)
@@ -122,6 +130,7 @@ class InProcessCell:
                 break
             cmd = result
             commands.append(cmd)
+            wait_idle(WORK_WAIT_S)
         if outcome is None:
             outcome = Outcome(event=BaseEvent.TIMEOUT.value, message=f"no outcome within {limit_s} s")
         self.apply(side, primitive.terminate(t, outcome))

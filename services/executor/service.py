@@ -15,6 +15,13 @@ While a primitive runs, the executor is a member of the arm's and the hand's loc
 per arm state of tick N it waits for the hand state of tick N, steps the primitive, sends its
 commands stamped with N (``source`` = the member name) and acks both scopes with the number of
 commands sent to each.  Between runs it is no member, so the cell ticks without it.
+
+In a lockstep cell (``hold_s`` > 0) a tick whose primitive has work open off the tick (a perception
+query, the transport's planner: the embodiment's port, ``services.executor.queries.OffTick``) is held,
+its commands and acks not sent, until that work is done or ``hold_s`` wall seconds have passed.  The cell
+waits meanwhile, so the work takes one tick of sim time whatever its wall time: a trial repeats tick for
+tick.  ``hold_s`` stays under the drivers' and the sim's lockstep timeouts (2 s), so that a longer wait
+costs a few ticks instead of a timeout.
 """
 
 from __future__ import annotations
@@ -63,6 +70,8 @@ HAND_WAIT_S = 0.5
 KEPT_RESULTS = 256
 #: A hand whose newest state is more ticks behind than this is taken as absent: no waiting for it.
 HAND_LAG_TICKS = 50
+#: Wall seconds a lockstep executor holds a tick for work open off it (under the 2 s lockstep timeouts).
+HOLD_S = 1.0
 
 
 def _finite_floats(values: Mapping[str, Any]) -> dict[str, float]:
@@ -109,11 +118,17 @@ class ExecutorService:
         log: logger.
         feedback_every: ticks between two feedback messages.
         tare_timeout_s: wall seconds for a tare query.
+        hold_s: wall seconds to hold a tick while the primitive's work off the tick is open (lockstep
+            cells: :data:`HOLD_S`); 0: never hold (realtime, where the clock does not wait).
     """
 
     def __init__(self, session: zenoh.Session, cell: str, vocabulary: Vocabulary, log: logging.Logger,
-                 feedback_every: int = 25, tare_timeout_s: float = 5.0):
+                 feedback_every: int = 25, tare_timeout_s: float = 5.0, hold_s: float = 0.0):
         self.session, self.cell, self.voc, self.log = session, cell, vocabulary, log
+        self.hold_s = hold_s
+        self._work = vocabulary.embodiment.queries if hasattr(vocabulary.embodiment.queries, "wait_idle") \
+            else None
+        self.held_ticks = 0  # ticks held for work off the tick (a count for tests and logs)
         self.side = vocabulary.embodiment.side
         self.name = f"executor-{self.side}"
         self.feedback_every = max(1, int(feedback_every))
@@ -364,6 +379,10 @@ class ExecutorService:
         """Publish one tick's commands, then ack both scopes with how many went to each."""
         stamp, n, src = tick.stamp_ns, tick.tick, self.name
         arm_sent = hand_sent = 0
+        if self.hold_s > 0 and self._work is not None and self._work.busy():
+            self.held_ticks += 1
+            if not self._work.wait_idle(self.hold_s):
+                self.log.info("tick %d: work off the tick still open after %.1f s; going on", n, self.hold_s)
         if cmd.tare:
             try:
                 self.bus.query(keys.arm_tare(self.cell, self.side), TareRequest(), TareReply,

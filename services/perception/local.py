@@ -13,14 +13,16 @@ import concurrent.futures
 from typing import Any
 
 from common.messages import CameraSnapshot, CapRequest, DetectRequest
+from services.executor.queries import OffTick
 from services.perception.service import Looker
 from services.sim.camera import Camera
 
 
-class LocalPerception:
+class LocalPerception(OffTick):
     """Answers perception questions from ``world``'s head camera (``services.sim.world.World``)."""
 
     def __init__(self, world, renderer: str = "auto"):
+        super().__init__()
         self.world = world
         self.cameras: dict[str, Camera] = {}
         self.renderer = renderer

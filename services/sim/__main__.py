@@ -11,6 +11,7 @@ the data taken there, so the ticks go on while it renders.
 from __future__ import annotations
 
 import argparse
+import collections
 import logging
 import queue
 import threading
@@ -84,6 +85,7 @@ class SimService:
         self._pending_arm: dict[str, ArmHwCommand] = {}
         self._pending_hand: dict[str, HandHwCommand] = {}
         self._requests: queue.Queue = queue.Queue()
+        self._deferred: collections.deque = collections.deque()  # resets that came inside a lockstep tick
         self._worker = CameraWorker(args.camera_renderer)
         self._watchdog_seen: dict[str, bool] = {}
         self._last_bad_log = -1e9
@@ -179,13 +181,25 @@ class SimService:
 
     # -------------------------------------------------- requests (loop thread)
 
-    def serve_requests(self) -> None:
-        """Queries queued since the last tick: resets run here, snapshots go to the camera worker."""
+    def serve_requests(self, snapshots_only: bool = False) -> None:
+        """Queries queued since the last tick: resets run here, snapshots go to the camera worker.
+
+        Args:
+            snapshots_only: inside a lockstep tick, the world as its states were published and not yet
+                stepped: snapshots are drawn (an executor may hold the tick until its detection is in),
+                a reset waits for the tick's end.
+        """
         while True:
-            try:
-                kind, query, payload = self._requests.get_nowait()
-            except queue.Empty:
-                return
+            if not snapshots_only and self._deferred:
+                kind, query, payload = self._deferred.popleft()
+            else:
+                try:
+                    kind, query, payload = self._requests.get_nowait()
+                except queue.Empty:
+                    return
+                if snapshots_only and kind != "camera":
+                    self._deferred.append((kind, query, payload))
+                    continue
             try:
                 if kind == "camera":
                     cam, req = payload
@@ -304,6 +318,7 @@ class SimService:
             missing = b.wait(tick, members)
             if not missing or stop.is_set():
                 return missing
+            self.serve_requests(snapshots_only=True)  # a member may be waiting for a snapshot of this tick
             if left <= 0:
                 break
         log.warning("tick %d: lockstep timeout, missing %s", tick, missing)

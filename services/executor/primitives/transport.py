@@ -30,6 +30,7 @@ primitive moves there itself, from wherever the hand is.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import math
 import threading
@@ -470,6 +471,11 @@ class Transport(Primitive):
         self._plan_result = None
         q = np.asarray(tick.arm.q, dtype=float)
 
+        done: concurrent.futures.Future = concurrent.futures.Future()
+        track = getattr(self.embodiment.queries, "track", None)
+        if track is not None:  # work off the tick: a lockstep executor holds the tick until it is done
+            track(done)
+
         def work():
             try:
                 if self._planner is None:
@@ -481,6 +487,8 @@ class Transport(Primitive):
                 self._plan_result = e
             except Exception as e:  # noqa: BLE001 -- a worker that dies silently would hang the primitive
                 self._plan_result = PlanningError(f"planner error: {e!r}")
+            finally:
+                done.set_result(None)
 
         self._thread = threading.Thread(target=work, name="transport-planner", daemon=True)
         self._thread.start()
