@@ -95,6 +95,11 @@ def sim_info(c: str) -> str:
     return f"{cell(c)}/sim/info"
 
 
+def sim_resume(c: str) -> str:
+    """Queryable: let a clock held after a reset (``ResetRequest.hold_s``) go on."""
+    return f"{cell(c)}/sim/resume"
+
+
 def sim_event(c: str) -> str:
     return f"{cell(c)}/sim/event"
 

@@ -135,8 +135,21 @@ class CameraRequest:
 
 @message("mp.ResetRequest")
 class ResetRequest:
+    """Reset the world to a scenario.  In lockstep, ``settle_s`` > 0 runs that much sim time after the
+    reset and then holds the clock (the reply comes then) until a resume (``sim/resume``) or ``hold_s``
+    wall seconds: a client sends its first command in the hold, and it starts at the same tick every run."""
     scenario: str
     seed: int = 0
+    settle_s: float = 0.0  # s of sim time after the reset before the hold (lockstep only)
+    hold_s: float = 0.0  # wall s the clock waits for a resume after the settle; 0: no hold
+
+
+@message("mp.ResumeReply")
+class ResumeReply:
+    """The answer to ``sim/resume``: whether the clock was held (and now goes on), at which sim stamp."""
+    ok: bool
+    message: str
+    stamp_ns: int
 
 
 @message("mp.ResetReply")
@@ -265,7 +278,8 @@ class TareReply:
 
 @message("mp.DriverEvent")
 class DriverEvent:
-    """Something a driver reports: ``watchdog``, ``refused``, ``limit``, ``guard``, ``trajectory_done``."""
+    """Something a driver reports: ``watchdog``, ``refused``, ``limit``, ``guard``, ``trajectory_done``,
+    ``stale`` (a command older, by tick, than one its source sent before: dropped)."""
     stamp_ns: int
     source: str
     kind: str

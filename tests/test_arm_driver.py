@@ -178,8 +178,9 @@ def test_tare_zeroes_the_wrench_and_reset_restores_it(kin_right, driver):
 # ------------------------------------------------------------------ streaming commands and the watchdog
 
 
-def twist_cmd(twist, frame="base", tick=0):
-    return TwistCommand(stamp_ns=tick * PERIOD_NS, tick=tick, twist=tuple(map(float, twist)), frame=frame)
+def twist_cmd(twist, frame="base", tick=0, source=""):
+    return TwistCommand(stamp_ns=tick * PERIOD_NS, tick=tick, twist=tuple(map(float, twist)), frame=frame,
+                        source=source)
 
 
 def test_twist_command_gives_the_dls_velocity(kin_right, driver):
@@ -477,3 +478,24 @@ def test_twist_moves_the_hand_in_the_real_sim_world(torso, world, kin_right):
     assert angle < CLOSED_LOOP_DIRECTION_TOL_DEG
     expected = np.linalg.norm(velocity) * ticks * PERIOD_NS * 1e-9
     assert np.linalg.norm(moved) == pytest.approx(expected, rel=0.05)
+
+
+def test_a_late_command_does_not_override_a_newer_one(kin_right, driver):
+    """A twist of tick 10 that arrives after the same source's trajectory of tick 11 (a held tick's late
+    command, after the barrier gave up on it) is dropped and reported; the trajectory runs."""
+    q = mid_q(kin_right)
+    driver.on_hw_state(hw_state(q, 10))
+    target = q.copy()
+    target[0] += 0.1
+    traj = JointTrajectoryCommand(stamp_ns=11 * PERIOD_NS, tick=11, waypoints=(tuple(target),), source="exec")
+    assert driver.set_trajectory(traj)
+    assert not driver.set_twist(twist_cmd([0.0] * 6, tick=10, source="exec"))
+    assert driver.on_hw_state(hw_state(q, 11)).mode == "trajectory"
+    events = driver.pop_events()
+    assert [e.kind for e in events] == ["stale"]
+    assert "tick 10" in events[0].message and "'exec'" in events[0].message
+    # another source's command of that tick is its own newest: taken
+    assert driver.set_twist(twist_cmd([0.0] * 6, tick=10, source="other"))
+    # a restarted sim (its ticks from 0 again) forgets the old ticks: the source's new commands are taken
+    driver.on_hw_state(hw_state(q, 0))
+    assert driver.set_twist(twist_cmd([0.0] * 6, tick=1, source="exec"))

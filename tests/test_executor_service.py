@@ -40,6 +40,7 @@ from common.service import Bus
 from common.service import reply as send_reply
 from services.executor import vocabulary
 from services.executor.cli import run_primitive
+from services.executor.service import LINGER_S
 from tests.zenoh_helpers import ROOT, Service, peer, router, wait_alive
 
 CELL = "exec"
@@ -219,7 +220,7 @@ def test_cancel_stops_the_arm_at_once_and_reports_preempted(cell):
         assert (kept.state, kept.result) == ("done", result)
         assert execution(bus, "no-such-run").state == "unknown"
         assert result.stamp_ns - cancelled.stamp_ns <= CANCEL_STOP_S * 1e9
-        time.sleep(0.5)
+        time.sleep(LINGER_S + 0.5)  # the cell kept the result's tick for a next run first
         with follow.lock:
             zero = [t for t in follow.twists if t.stamp_ns >= cancelled.stamp_ns and not any(t.twist)]
             states = dict(follow.states)
@@ -336,3 +337,16 @@ def test_in_lockstep_a_slow_query_takes_a_tick_of_sim_time_not_its_wall_time(cel
     assert result is not None and result.event == "found", result
     # free-running, the 0.5 s wall would be hundreds of 4 ms ticks; held, the answer is in by the next one
     assert result.ticks <= 3, f"{result.ticks} ticks ({result.duration_s:.3f} s sim) for one query"
+
+
+def test_in_lockstep_the_next_run_starts_at_the_tick_after_the_last_result(cell):
+    """A run sent on hearing a result starts at the next tick: the cell kept the result's tick for it, so
+    a plan's nodes follow each other at the same ticks whatever the wall time between them."""
+    _, session, _ = cell
+    for _ in range(3):
+        _, first = run_primitive(session, CELL, SIDE, "release", {"timeout_s": 5.0}, 60.0)
+        time.sleep(0.1)  # slow to send the next one, as a loaded machine is (within LINGER_S)
+        _, second = run_primitive(session, CELL, SIDE, "release", {"timeout_s": 5.0}, 60.0)
+        assert first is not None and second is not None
+        # the second's first tick is the one after the first's last: its duration counts from there
+        assert second.tick - second.ticks == first.tick + 1, (first, second)

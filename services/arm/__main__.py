@@ -51,9 +51,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--max-angular-rad-s", type=float, default=1.5, help="twists faster than this are refused")
     p.add_argument("--watchdog-ms", type=float, default=50.0,
                    help="sim ms after which a streaming command no longer moves the arm")
-    p.add_argument("--barrier-timeout-s", type=float, default=1.0,
-                   help="lockstep: wall seconds to wait for the commanders of one tick; keep it below the "
-                        "sim's --lockstep-timeout-s, so that the sim never gives up on the arm first")
+    p.add_argument("--barrier-timeout-s", type=float, default=5.0,
+                   help="lockstep: wall seconds to wait for the commanders of one tick; keep it above the "
+                        "executor's hold of a tick for a query or a plan (3 s) and below the sim's "
+                        "--lockstep-timeout-s, so that the sim never gives up on the arm first")
     add_common_args(p)
     return p
 
@@ -138,7 +139,7 @@ class ArmService:
 
     def publish_events(self) -> None:
         for event in self.driver.pop_events():
-            (self.log.warning if event.kind in ("refused", "watchdog") else self.log.info)(
+            (self.log.warning if event.kind in ("refused", "watchdog", "stale") else self.log.info)(
                 "%s: %s", event.kind, event.message)
             self.bus.put(keys.arm_event(self.cell, self.side), event)
 

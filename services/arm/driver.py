@@ -140,6 +140,7 @@ class ArmDriver:
         self._limited_joints: tuple[str, ...] = ()
         self._guard_n = 0.0  # the running twist's stop_force_n (N), 0 = none
         self._guard_tripped = False  # a guard stopped the arm: guarded twists dropped until an unguarded one
+        self._last_tick: dict[str, int] = {}  # per command source: the tick of its newest command taken
 
     # ------------------------------------------------------------ introspection
 
@@ -193,6 +194,8 @@ class ArmDriver:
             prev = self._state
             if prev is not None and st.tick > prev.tick and st.stamp_ns > prev.stamp_ns:
                 self._period_ns = (st.stamp_ns - prev.stamp_ns) // (st.tick - prev.tick)
+            if prev is not None and st.stamp_ns < prev.stamp_ns:
+                self._last_tick.clear()  # a restarted sim counts its ticks from 0 again
             if prev is not None and st.stamp_ns < prev.stamp_ns and self._mode != "idle":
                 # a restarted sim: every sim-time deadline of the motion is meaningless now
                 self._state = st
@@ -246,6 +249,18 @@ class ArmDriver:
             self._hold()
             self._event("refused", message)
 
+    def _stale(self, cmd) -> bool:
+        """``cmd`` is older than a command its source sent before (by tick): a late one, e.g. a held
+        tick's twist arriving after the barrier gave up on it and took the next tick's trajectory."""
+        with self._lock:
+            last = self._last_tick.get(cmd.source)
+            if last is not None and cmd.tick < last:
+                self._event("stale", f"{type(cmd).__name__} of tick {cmd.tick} from {cmd.source!r} came "
+                                     f"after one of tick {last}: dropped")
+                return True
+            self._last_tick[cmd.source] = cmd.tick
+            return False
+
     def _accept(self, build) -> bool:
         try:
             build()
@@ -260,7 +275,10 @@ class ArmDriver:
         self._stream_ns = self._state.stamp_ns if self._state is not None else None
 
     def set_twist(self, cmd: TwistCommand) -> bool:
-        """Stream a hand twist (base or hand frame).  Returns False (and reports ``refused``) if refused."""
+        """Stream a hand twist (base or hand frame).  Returns False (and reports ``refused``) if refused,
+        or (``stale``) if its source sent a command of a later tick before."""
+        if self._stale(cmd):
+            return False
 
         def build():
             if cmd.frame not in TWIST_FRAMES:
@@ -287,7 +305,9 @@ class ArmDriver:
         return self._accept(build)
 
     def set_joint_velocity(self, cmd: JointVelocityCommand) -> bool:
-        """Stream joint velocities.  Returns False (and reports ``refused``) if refused."""
+        """Stream joint velocities.  Returns False (and reports ``refused``) if refused, or stale."""
+        if self._stale(cmd):
+            return False
 
         def build():
             qd = _floats(cmd.qd, N_JOINTS, "JointVelocityCommand.qd")
@@ -319,8 +339,10 @@ class ArmDriver:
         """Follow joint waypoints, each reached at rest, timed by Ruckig.  False (``refused``) if refused.
 
         Waypoints must lie inside the joint range shrunk by the limit margin (the driver never moves a
-        joint into the margin).  Velocity limits above the model's are capped to it.
+        joint into the margin).  Velocity limits above the model's are capped to it.  False, too, if stale.
         """
+        if self._stale(cmd):
+            return False
 
         def build():
             if len(cmd.waypoints) == 0:

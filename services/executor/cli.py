@@ -124,11 +124,14 @@ def _primitives(args: argparse.Namespace) -> int:
 
 def run_primitive(session: zenoh.Session, cell: str, side: str, primitive: str, params: dict,
                   wall_timeout_s: float, on_feedback=None, execution_id: str = "",
-                  abort: threading.Event | None = None) -> tuple[RunReply, PrimitiveResult | None]:
+                  abort: threading.Event | None = None, on_accepted=None
+                  ) -> tuple[RunReply, PrimitiveResult | None]:
     """Ask the executor to run a primitive and wait for its result.
 
     Args:
         abort: set it (from any thread) to stop waiting, e.g. when the executor is seen to die.
+        on_accepted: called once the executor has taken the run, before waiting for its result (e.g. to
+            let a clock held after a reset go on, so that the run starts at the held tick).
 
     Returns:
         The run reply, and the result (None when refused, aborted, or no result within ``wall_timeout_s``).
@@ -137,7 +140,10 @@ def run_primitive(session: zenoh.Session, cell: str, side: str, primitive: str, 
 
     def start(bus: Bus) -> tuple[RunReply, PrimitiveResult | None]:
         request = RunRequest(primitive=primitive, params_json=json.dumps(params), execution_id=ex_id)
-        return bus.query(keys.executor_run(cell, side), request, RunReply, timeout_s=10.0), None
+        answer = bus.query(keys.executor_run(cell, side), request, RunReply, timeout_s=10.0)
+        if answer.accepted and on_accepted is not None:
+            on_accepted()
+        return answer, None
 
     return _await_result(session, cell, side, ex_id, start, wall_timeout_s, on_feedback, abort)
 

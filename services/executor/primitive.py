@@ -166,6 +166,9 @@ class Tick:
     stamp_ns: int
     arm: ArmState
     hand: HandState | None
+    #: the sim stamp of the cell's last reset (0: none seen): a draw seeded with the time since it (not the
+    #: absolute stamp, which depends on how long the cell ran before) repeats in every run of a trial
+    reset_stamp_ns: int = 0
 
 
 @dataclasses.dataclass(frozen=True)

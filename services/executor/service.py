@@ -11,7 +11,8 @@ Protocol, like an action server:
   the next tick -- its ``terminate`` commands (zero twist) go out that very tick -- and ends with
   the event ``preempted``.
 
-While a primitive runs, the executor is a member of the arm's and the hand's lockstep scopes:
+From the moment a run is taken until its primitive ends, the executor is a member of the arm's and the
+hand's lockstep scopes:
 per arm state of tick N it waits for the hand state of tick N, steps the primitive, sends its
 commands stamped with N (``source`` = the member name) and acks both scopes with the number of
 commands sent to each.  Between runs it is no member, so the cell ticks without it.
@@ -20,8 +21,13 @@ In a lockstep cell (``hold_s`` > 0) a tick whose primitive has work open off the
 query, the transport's planner: the embodiment's port, ``services.executor.queries.OffTick``) is held,
 its commands and acks not sent, until that work is done or ``hold_s`` wall seconds have passed.  The cell
 waits meanwhile, so the work takes one tick of sim time whatever its wall time: a trial repeats tick for
-tick.  ``hold_s`` stays under the drivers' and the sim's lockstep timeouts (2 s), so that a longer wait
-costs a few ticks instead of a timeout.
+tick.  ``hold_s`` stays under the drivers' waits for their commanders (5 s), so that a longer wait costs
+a tick more instead of a timeout: a driver that gave up on the executor would take the held tick's
+commands as late ones (a trajectory sent after it was then overridden by the held tick's twist).
+Likewise it keeps the last tick of a primitive, its result
+published, for up to :data:`LINGER_S` until the next run comes (the broker and the experiment send it on
+hearing the result): the next primitive starts at the next tick, so a plan's nodes follow each other at
+the same ticks in every run.
 """
 
 from __future__ import annotations
@@ -55,6 +61,7 @@ from common.messages import (
     PrimitiveResult,
     RunReply,
     RunRequest,
+    SimEvent,
     TareReply,
     TareRequest,
     TwistCommand,
@@ -70,8 +77,12 @@ HAND_WAIT_S = 0.5
 KEPT_RESULTS = 256
 #: A hand whose newest state is more ticks behind than this is taken as absent: no waiting for it.
 HAND_LAG_TICKS = 50
-#: Wall seconds a lockstep executor holds a tick for work open off it (under the 2 s lockstep timeouts).
-HOLD_S = 1.0
+#: Wall seconds a lockstep executor holds a tick for work open off it (under the drivers' 5 s barriers; a
+#: detection under load takes about 0.85 s, a plan up to its 2 s budget).
+HOLD_S = 3.0
+#: Wall seconds a lockstep executor keeps the tick of a result for the next run (a plan's next node, sent on
+#: hearing the result): the next primitive then starts at the next tick, not when its request comes.
+LINGER_S = 0.5
 
 
 def _finite_floats(values: Mapping[str, Any]) -> dict[str, float]:
@@ -135,6 +146,7 @@ class ExecutorService:
         self.tare_timeout_s = tare_timeout_s
         self.bus = Bus(session)
         self._lock = threading.Lock()
+        self._run_cv = threading.Condition(self._lock)  # notified when a run is queued
         self._current: Execution | None = None
         self._pending: Execution | None = None
         self._finished: OrderedDict[str, PrimitiveResult] = OrderedDict()
@@ -155,7 +167,9 @@ class ExecutorService:
         self._subs = [
             self.bus.subscribe(keys.arm_state(c, s), ArmState, self._on_arm_state, self._bad_state),
             self.bus.subscribe(keys.hand_state(c, s), HandState, self._on_hand_state, self._bad_state),
+            self.bus.subscribe(keys.sim_event(c), SimEvent, self._on_sim_event),
         ]
+        self._reset_stamp_ns = 0  # the sim stamp of the cell's last reset (Tick.reset_stamp_ns)
         self._queryables = [
             session.declare_queryable(keys.executor_run(c, s), self._on_run),
             session.declare_queryable(keys.executor_cancel(c, s), self._on_cancel),
@@ -222,6 +236,10 @@ class ExecutorService:
                               f"{busy.primitive.name} (execution {busy.id})")
             ex = Execution(id=request.execution_id or uuid.uuid4().hex[:12], primitive=prim)
             self._pending = ex
+            # a member from now: the drivers learn of it before the next tick (a clock held after a reset
+            # goes on once the run is taken), and the run's first tick is the one after this reply
+            self._join()
+            self._run_cv.notify_all()
         return RunReply(accepted=True, execution_id=ex.id, stamp_ns=self._last_stamp_ns)
 
     def _on_cancel(self, query: zenoh.Query) -> None:
@@ -296,6 +314,10 @@ class ExecutorService:
                     return st
         return None
 
+    def _on_sim_event(self, event: SimEvent, _key: str) -> None:
+        if event.kind == "reset":
+            self._reset_stamp_ns = event.stamp_ns
+
     def _hand_for(self, tick: int) -> HandState | None:
         """The hand state of ``tick`` (waiting briefly for it), else the newest one."""
         with self._hand_cv:
@@ -313,7 +335,8 @@ class ExecutorService:
             if ex is None:
                 continue
             try:
-                self._tick(ex, Tick(tick=st.tick, stamp_ns=st.stamp_ns, arm=st, hand=self._hand_for(st.tick)))
+                self._tick(ex, Tick(tick=st.tick, stamp_ns=st.stamp_ns, arm=st, hand=self._hand_for(st.tick),
+                                    reset_stamp_ns=self._reset_stamp_ns))
             except Exception as e:  # a primitive's bug ends that execution, never the service
                 self.log.exception("execution %s failed at tick %d", ex.id, st.tick)
                 try:
@@ -330,6 +353,8 @@ class ExecutorService:
             self._finish(ex, ex.last, Outcome(BaseEvent.PREEMPTED.value, "executor stopped"), ack=False)
 
     def _join(self) -> None:
+        if self._members is not None:  # still a member: the last primitive's tick was kept for this one
+            return
         self._members = (LockstepMember(self.session, self.cell, keys.arm_scope(self.side), self.name),
                          LockstepMember(self.session, self.cell, keys.hand_scope(self.side), self.name))
 
@@ -369,14 +394,25 @@ class ExecutorService:
         except Exception:  # noqa: BLE001 -- whatever the primitive does, the arm gets its zero twist
             self.log.exception("terminate of %s failed", ex.primitive.name)
             cmd = Commands(twist=(0.0,) * 6)
-        if tick is not None:
-            self._send(tick, cmd, ack=ack)
-        self._result(ex, tick, outcome)
+        if tick is None:
+            self._result(ex, tick, outcome)
+            return
+        keep = ack and self.hold_s > 0
+        sent = self._send(tick, cmd, ack=ack and not keep)
+        self._result(ex, tick, outcome, leave=not keep)
+        if keep:  # lockstep: the next run, if it comes at once, starts at the next tick
+            with self._lock:
+                self._run_cv.wait_for(lambda: self._pending is not None, LINGER_S)
+            self._ack(tick, *sent)
+            with self._lock:
+                if self._current is None and self._pending is None:
+                    self._leave()
 
     # ------------------------------------------------------------ output
 
-    def _send(self, tick: Tick, cmd: Commands, ack: bool = True) -> None:
-        """Publish one tick's commands, then ack both scopes with how many went to each."""
+    def _send(self, tick: Tick, cmd: Commands, ack: bool = True) -> tuple[int, int]:
+        """Publish one tick's commands, then (``ack``) ack both scopes with how many went to each; those
+        numbers (arm, hand)."""
         stamp, n, src = tick.stamp_ns, tick.tick, self.name
         arm_sent = hand_sent = 0
         if self.hold_s > 0 and self._work is not None and self._work.busy():
@@ -407,9 +443,14 @@ class ExecutorService:
             self.bus.put(self._keys["hand"],
                          dataclasses.replace(cmd.hand, stamp_ns=stamp, tick=n, source=src))
             hand_sent += 1
-        if ack and self._members is not None:
-            self._members[0].ack(n, stamp, sent=arm_sent)
-            self._members[1].ack(n, stamp, sent=hand_sent)
+        if ack:
+            self._ack(tick, arm_sent, hand_sent)
+        return arm_sent, hand_sent
+
+    def _ack(self, tick: Tick, arm_sent: int, hand_sent: int) -> None:
+        if self._members is not None:
+            self._members[0].ack(tick.tick, tick.stamp_ns, sent=arm_sent)
+            self._members[1].ack(tick.tick, tick.stamp_ns, sent=hand_sent)
 
     def _feedback(self, ex: Execution, tick: Tick) -> None:
         phase, measurements = ex.primitive.feedback()
@@ -417,7 +458,7 @@ class ExecutorService:
             stamp_ns=tick.stamp_ns, tick=tick.tick, execution_id=ex.id, primitive=ex.primitive.name,
             phase=str(phase), measurements=_finite_floats(measurements)))
 
-    def _result(self, ex: Execution, tick: Tick | None, outcome: Outcome) -> None:
+    def _result(self, ex: Execution, tick: Tick | None, outcome: Outcome, leave: bool = True) -> None:
         first = ex.first
         duration = (tick.stamp_ns - first.stamp_ns) * 1e-9 if tick is not None and first is not None else 0.0
         msg = PrimitiveResult(
@@ -435,7 +476,8 @@ class ExecutorService:
             # once (a grasp sent on a transport's result was refused as busy on a loaded machine, Dec. 2026)
             if self._current is ex:
                 self._current = None
-                self._leave()
+                if leave:
+                    self._leave()
         self.bus.put(keys.executor_result(self.cell, self.side), msg)
         self.log.info("%s %s ended: %s (%s) after %.3f s", ex.primitive.name, ex.id, outcome.event,
                       outcome.message, duration)

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import collections
 import json
+import logging
 import math
 import signal
 import subprocess
@@ -40,7 +41,15 @@ import zenoh
 
 from common import codec, keys
 from common.geometry import down_rotation, quat_to_rot, rot_to_quat, yaw_of
-from common.messages import ArmState, HandCommand, PrimitiveResult, ResetReply, ResetRequest, TruthState
+from common.messages import (
+    ArmState,
+    HandCommand,
+    PrimitiveResult,
+    ResetReply,
+    ResetRequest,
+    ResumeReply,
+    TruthState,
+)
 from common.scenario import cell_table
 from common.service import Bus
 from services.broker.bus_executor import BusExecutor
@@ -51,6 +60,8 @@ from services.experiment import empty_box, protocol
 from services.experiment.box_truth import box_of, objects_in_box
 from services.experiment.cells import EMBODIMENT, ROOT, SIDE, AliveWatch, child_env
 from services.experiment.empty_box import Supervisor
+
+log = logging.getLogger(__name__)
 
 #: Wall seconds to wait for one primitive's result (lockstep runs at a fraction of real time here).
 PRIMITIVE_WALL_S = 900.0
@@ -92,6 +103,15 @@ NODE_WALL_S = 900.0
 OBJECT_OBSTACLE_MARGIN_M = 0.01
 #: Wall seconds for a query (reset, ...) and for the recorder to start and stop.
 QUERY_S = 60.0
+#: Sim seconds the scene settles after a reset before the clock is held for the first primitive: at least
+#: one truth sample (the sim publishes one every 10 ticks) falls in it at any control period up to 10 ms.
+RESET_SETTLE_S = 0.1
+#: Wall seconds the held clock waits for the first primitive before it goes on by itself.
+RESET_HOLD_S = 10.0
+#: A truth sample this much older than the newest state (ns) still tells what the supervisor asks (which
+#: objects are in the box): the sim publishes one every 10 ticks, and the cell may be held at a result's
+#: tick (the executor keeps it for the next node), so a newer one may not come before the next node.
+TRUTH_LAG_NS = 100_000_000
 RECORDER_UP_S = 60.0
 RECORDER_STOP_S = 30.0
 #: Wall seconds for a fresh state or truth sample.
@@ -385,6 +405,7 @@ class TrialRunner:
         self.looks = looks  # empty_box: the plan's max_attempts; None: the strategy's default
         self.bus = Bus(session)
         self.observer = Observer(session, cell)
+        self._held = False  # the sim holds its clock after the reset until the first primitive is taken
 
     def close(self) -> None:
         self.observer.close()
@@ -392,9 +413,10 @@ class TrialRunner:
     # -------------------------------------------------------------- steps
 
     def _run(self, abort: threading.Event, primitive: str, **params) -> PrimitiveResult:
+        resume, self._held = (self._resume_clock if self._held else None), False
         try:
             answer, result = run_primitive(self.session, self.cell, SIDE, primitive, params, PRIMITIVE_WALL_S,
-                                           abort=abort)
+                                           abort=abort, on_accepted=resume)
         except (TimeoutError, RuntimeError, codec.CodecError) as e:
             raise CellDied(f"{primitive}: {e}") from e
         if not answer.accepted:
@@ -404,26 +426,50 @@ class TrialRunner:
                                                         f" within {PRIMITIVE_WALL_S:.0f} s"))
         return result
 
-    def reset(self, scenario: str, seed: int, abort: threading.Event) -> int:
-        """The hand opened, the sim reset; the reset's sim stamp (ns), once a state and truth followed it."""
+    def reset(self, scenario: str, seed: int, abort: threading.Event, hold: bool = True) -> int:
+        """The hand opened, the sim reset and settled; the sim stamp (ns) after the settle.
+
+        Args:
+            hold: the sim holds its clock there until the first primitive is taken (:meth:`_run` lets it
+                go on), so that it starts at the same tick in every run; False for runs whose first node
+                does not go through :meth:`_run` (the empty_box plan's, walked by a ``BusExecutor``).
+        """
         self.bus.put(keys.hand_cmd(self.cell, SIDE),
                      HandCommand(stamp_ns=0, tick=0, mode="position", targets=(0.0, 0.0, 0.0),
                                  source="experiment"))
         try:
-            reply = self.bus.query(keys.sim_reset(self.cell), ResetRequest(scenario=scenario, seed=seed),
-                                   ResetReply, timeout_s=QUERY_S)
+            # the reply comes once the settle is done and the clock is held: the first primitive is taken in
+            # the hold and starts at its tick, the same in every run of the trial (see _run)
+            reply = self.bus.query(keys.sim_reset(self.cell), ResetRequest(
+                scenario=scenario, seed=seed, settle_s=RESET_SETTLE_S, hold_s=RESET_HOLD_S if hold else 0.0),
+                ResetReply, timeout_s=QUERY_S)
         except (TimeoutError, RuntimeError, codec.CodecError) as e:
             raise CellDied(f"reset: {e}") from e
         if not reply.ok:
             raise ValueError(f"reset to {scenario} seed {seed}: {reply.error}")
-        self.observer.wait_truth_after(reply.stamp_ns, abort)
-        self.observer.wait_state_after(reply.stamp_ns + 50_000_000, abort)  # the arm has held still a moment
+        self._held = hold
+        if hold:  # the settle's states came: the observer follows the new scene
+            self.observer.wait_state_after(reply.stamp_ns - round(RESET_SETTLE_S * _NS), abort)
+        else:  # the reply came at the reset: wait out the settle
+            self.observer.wait_truth_after(reply.stamp_ns, abort)
+            self.observer.wait_state_after(reply.stamp_ns + round(RESET_SETTLE_S * _NS), abort)
         return reply.stamp_ns
 
+    def _resume_clock(self) -> None:
+        try:
+            answer = self.bus.query(keys.sim_resume(self.cell), None, ResumeReply, timeout_s=QUERY_S)
+        except (TimeoutError, RuntimeError, codec.CodecError) as e:
+            raise CellDied(f"resume: {e}") from e
+        if not answer.ok:  # the hold ran out first (a slow machine): the run started a few ticks late
+            log.warning("%s: resume after the reset: %s", self.cell, answer.message)
+
     def hold(self, seconds: float, abort: threading.Event) -> int:
-        """Wait ``seconds`` of sim time with the arm idle; the stamp (ns) at the end."""
-        start = self.observer.state().stamp_ns
-        return self.observer.wait_state_after(start + round(seconds * _NS), abort).stamp_ns
+        """Wait ``seconds`` of sim time with the arm idle; the stamp (ns) at the end: the newest state's when
+        the wait began plus ``seconds`` (the states that came later, a few ticks or not as the wall time
+        goes, are not the window's: a verdict on it repeats in every run)."""
+        end = self.observer.state().stamp_ns + round(seconds * _NS)
+        self.observer.wait_state_after(end, abort)
+        return end
 
     # -------------------------------------------------------------- the trial
 
@@ -585,7 +631,7 @@ class TrialRunner:
         random strategy never ends by itself).  ``emptied`` when the box is empty at the end."""
         strategy = trial.spec.params_dict()["strategy"]
         steps: list[dict[str, Any]] = []
-        t_reset = self.reset(trial.scenario, trial.scenario_seed, abort)
+        t_reset = self.reset(trial.scenario, trial.scenario_seed, abort, hold=False)
         box = box_of(trial.scenario_seed, trial.scenario)
         bus = BusExecutor(self.session, self.cell, EMBODIMENT, wall_timeout_s=NODE_WALL_S)
 
@@ -598,7 +644,7 @@ class TrialRunner:
             return r
 
         def left() -> list[str]:
-            truth = self.observer.wait_truth_after(self.observer.state().stamp_ns - 1, abort)
+            truth = self.observer.wait_truth_after(self.observer.state().stamp_ns - TRUTH_LAG_NS, abort)
             return objects_in_box(box, truth)
 
         def now_s() -> float:

@@ -33,8 +33,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--clock", default="realtime", choices=["realtime", "lockstep"],
                    help="lockstep: wait for the hand's commanders each tick and ack the sim")
     p.add_argument("--cell-model", default="torso", help="cell model used for the taxel kinematics")
-    p.add_argument("--lockstep-timeout-s", type=float, default=2.0,
-                   help="wall seconds to wait for the hand's commanders each tick")
+    p.add_argument("--lockstep-timeout-s", type=float, default=5.0,
+                   help="wall seconds to wait for the hand's commanders each tick (above the executor's "
+                        "hold of a tick for a query or a plan, 3 s; below the sim's --lockstep-timeout-s)")
     return add_common_args(p)
 
 

@@ -31,6 +31,7 @@ from common.messages import (
     HandHwCommand,
     ResetReply,
     ResetRequest,
+    ResumeReply,
     SimEvent,
     SimInfo,
 )
@@ -44,6 +45,9 @@ NAME = "sim"
 MAX_LAG_NS = 100_000_000
 #: Slice of every blocking wait, so that SIGINT is seen promptly.
 POLL_S = 0.05
+#: Bounds of a reset's settle (sim s) and hold (wall s).
+MAX_SETTLE_S = 10.0
+MAX_HOLD_S = 60.0
 
 log = logging.getLogger(NAME)
 
@@ -56,8 +60,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the scenario's randomisation")
     p.add_argument("--clock", choices=["realtime", "lockstep"], default="realtime")
     p.add_argument("--period-ms", type=float, default=2.0, help="control period, ms (whole physics steps)")
-    p.add_argument("--lockstep-timeout-s", type=float, default=2.0,
-                   help="lockstep: wall seconds to wait for the members' acks of a tick")
+    p.add_argument("--lockstep-timeout-s", type=float, default=10.0,
+                   help="lockstep: wall seconds to wait for the members' acks of a tick (above the drivers' "
+                        "own waits for their commanders, 5 s; a member that dies is dropped at once through "
+                        "its liveliness, so this bounds only a live member that hangs)")
     p.add_argument("--wait-members", type=int, default=0,
                    help="do not start ticking before this many lockstep members are registered")
     p.add_argument("--camera-stream-hz", type=float, default=0.0,
@@ -86,6 +92,10 @@ class SimService:
         self._pending_hand: dict[str, HandHwCommand] = {}
         self._requests: queue.Queue = queue.Queue()
         self._deferred: collections.deque = collections.deque()  # resets that came inside a lockstep tick
+        # after a reset with a hold: (the tick to hold at, wall s, the reset's query, its request)
+        self._hold: tuple[int, float, zenoh.Query, ResetRequest] | None = None
+        self._holding = False
+        self._resume = threading.Event()
         self._worker = CameraWorker(args.camera_renderer)
         self._watchdog_seen: dict[str, bool] = {}
         self._last_bad_log = -1e9
@@ -111,6 +121,7 @@ class SimService:
                                              self._on_camera_query(cam)))
         decls.append(s.declare_queryable(keys.sim_reset(self.cell), self._on_reset_query))
         decls.append(s.declare_queryable(keys.sim_info(self.cell), self._on_info_query))
+        decls.append(s.declare_queryable(keys.sim_resume(self.cell), self._on_resume_query))
         return decls
 
     def event(self, kind: str, message: str, members: tuple[str, ...] = ()) -> None:
@@ -172,6 +183,13 @@ class SimService:
     def _on_info_query(self, query: zenoh.Query) -> None:
         reply(query, self._info)
 
+    def _on_resume_query(self, query: zenoh.Query) -> None:
+        if not self._holding:
+            reply(query, ResumeReply(ok=False, message="the clock is not held", stamp_ns=self.world.stamp_ns))
+            return
+        self._resume.set()
+        reply(query, ResumeReply(ok=True, message="resumed", stamp_ns=self.world.stamp_ns))
+
     def _make_info(self) -> SimInfo:
         w = self.world
         return SimInfo(cell=self.cell, model=self.args.cell_model, mode=self.mode,
@@ -206,7 +224,8 @@ class SimService:
                     w = self.world
                     self._worker.submit(w.model, w.data, w.stamp_ns, cam, req, self._answer(query))
                     continue  # answered by the worker
-                self._serve_reset(query, payload)
+                if not self._serve_reset(query, payload):
+                    continue  # answered when the clock is held, after the settle
             except Exception as e:  # noqa: BLE001 -- a failed request must not stop the cell
                 log.exception("%s request failed", kind)
                 reply_error(query, f"{kind} failed: {e}")
@@ -238,16 +257,48 @@ class SimService:
         w = self.world
         self._worker.submit(w.model, w.data, w.stamp_ns, HEAD_CAMERA, CameraRequest(), done)
 
-    def _serve_reset(self, query: zenoh.Query, req: ResetRequest) -> None:
+    def _serve_reset(self, query: zenoh.Query, req: ResetRequest) -> bool:
+        """Reset; False when the reply waits for the hold after the settle (lockstep, ``hold_s`` > 0)."""
         error = scenarios.check_scenario(req.scenario)
+        # (the codec has refused NaN already)
+        if error is None and not (0.0 <= req.settle_s <= MAX_SETTLE_S and 0.0 <= req.hold_s <= MAX_HOLD_S):
+            error = (f"ResetRequest.settle_s = {req.settle_s}, hold_s = {req.hold_s}: each must be in "
+                     f"[0, {MAX_SETTLE_S}] and [0, {MAX_HOLD_S}] s")
         if error is None:
             try:
                 self.reset(req.scenario, req.seed)
             except Exception as e:  # noqa: BLE001 -- the old world is kept, the caller is told why
                 log.exception("reset failed")
                 error = f"reset to {req.scenario!r} failed: {e}"
+        if error is None and req.hold_s > 0 and self.mode == "lockstep":
+            self._hold = (self.world.tick + round(req.settle_s * 1e9 / self.period_ns), req.hold_s, query,
+                          req)
+            return False
         reply(query, ResetReply(ok=error is None, error=error or "", stamp_ns=self.world.stamp_ns,
                                 scenario=req.scenario, seed=req.seed))
+        return True
+
+    def hold_clock(self, stop: threading.Event) -> None:
+        """The settle after a reset is done: answer the reset, then hold the clock at this tick (serving
+        snapshots and resets) until a resume, the hold's wall seconds, or a new reset."""
+        _, hold_s, query, req = self._hold
+        self._hold = None
+        self._resume.clear()
+        self._holding = True
+        try:
+            reply(query, ResetReply(ok=True, error="", stamp_ns=self.world.stamp_ns, scenario=req.scenario,
+                                    seed=req.seed))
+        finally:
+            query.drop()
+        deadline = time.monotonic() + hold_s
+        while not stop.is_set() and not self._resume.is_set() and self._hold is None:
+            if time.monotonic() >= deadline:
+                self.event("hold_timeout", f"tick {self.world.tick}: no resume within {hold_s} s of the "
+                                           "hold after the reset; going on")
+                break
+            self._resume.wait(POLL_S)
+            self.serve_requests()
+        self._holding = False
 
     def reset(self, scenario: str, seed: int) -> None:
         self.world.reset(scenario, seed)
@@ -372,6 +423,9 @@ class SimService:
         paced_from = self.world.tick
         while not stop.is_set():
             self.serve_requests()
+            if self._hold is not None and self.world.tick >= self._hold[0]:
+                self.hold_clock(stop)
+                continue  # a reset may have come in the hold
             members = self._barrier.members if self.mode == "lockstep" else set()
             self.publish_tick()
             if self.mode == "lockstep":

@@ -178,6 +178,12 @@ class _Asking(Primitive):
         return kind_default(FINGERTIP_M, self.embodiment, override, f"{self.name}: fingertip_m")
 
 
+def since_reset_ns(stamp_ns: int, tick: Tick) -> int:
+    """A snapshot's sim time since the cell's last reset, ns (>= 0): what a draw is seeded with, so that a
+    trial repeats whatever the cell did before its reset (an absolute stamp changes with that)."""
+    return max(int(stamp_ns) - int(tick.reset_stamp_ns), 0)
+
+
 def kind_default(table, embodiment, override, where: str):
     """``override``, or ``table``'s value for the embodiment's hand kind.
 
@@ -378,11 +384,13 @@ class DetectObjects(_Asking):
         if not objects:
             return Outcome("none_left", f"no object in the region ({len(answer.clusters)} clusters, "
                                         f"{answer.n_points} points)", measurements={"count": 0.0})
-        # a random pick draws from (seed, the snapshot stamp): a retry, on a later snapshot, may take another
-        # object or approach (the one it failed on may be out of the arm's reach); a run repeats with its seed
-        rng = np.random.default_rng([self.params.seed, max(int(answer.stamp_ns), 0)])
+        # a random pick draws from (seed, the snapshot's time since the reset): a retry, on a later snapshot,
+        # may take another object or approach (the one it failed on may be out of the arm's reach); a run
+        # repeats with its seed
+        since = since_reset_ns(answer.stamp_ns, tick)
+        rng = np.random.default_rng([self.params.seed, since])
         # (a stream of its own: the pick's and the approach's draws stay those of the same seed and stamp)
-        prefer = np.random.default_rng([self.params.seed, max(int(answer.stamp_ns), 0), 1]).random()
+        prefer = np.random.default_rng([self.params.seed, since, 1]).random()
         chosen, grasp = self._choose_graspable(objects, tick, rng, prefer < self.params.clear_first)
         if grasp is None:
             return Outcome(BaseEvent.FAILURE.value, "detect_objects: the object has no approach vector")
@@ -909,7 +917,7 @@ class DetectCap(_Asking):
         rot = down_rotation(yaw)
         hand = c + [0.0, 0.0, self.height] - rot @ self.centre_hand
         # the error draws from (seed, the snapshot's stamp), as approach_vector's: a lockstep run repeats
-        rng = np.random.default_rng([self.params.seed, max(int(answer.stamp_ns), 0)])
+        rng = np.random.default_rng([self.params.seed, since_reset_ns(answer.stamp_ns, tick)])
         dp, dr = approach_error.draw(rng, self.params.error)
         hand, rot = approach_error.apply(hand, rot, dp, dr)
         return Outcome("found", f"cap at {np.round(c, 3).tolist()}",
