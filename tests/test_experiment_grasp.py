@@ -113,6 +113,15 @@ def test_one_trial_runs_again_alone_on_a_cell_already_up_on_a_given_router(run_d
     assert (again["seed"], again["approach_seed"]) == (first["seed"], first["approach_seed"])
     seen = [np.array(r["steps"][0]["outputs"]["centroid"]) for r in (first, again)]
     assert np.linalg.norm(seen[0] - seen[1]) < SAME_POSE_TOL_M, seen
+    # the trial repeats tick for tick, though its first run came after other trials on another cell: the
+    # same events, each primitive the same sim time, the same verdict (the clock held after the reset, the
+    # executor's holds for perception and planning, its results' ticks kept for the next node)
+    steps = [[(s["step"], s["event"], s["sim_s"]) for s in r["steps"]] for r in (first, again)]
+    assert steps[0] == steps[1], steps
+    assert again["outcome"] == first["outcome"]
+    for key in ("rel_motion_m", "object_rise_m"):
+        if key in first["metrics"]:
+            assert again["metrics"][key] == pytest.approx(first["metrics"][key], abs=1e-6), key
 
 
 def test_a_cell_killed_under_a_trial_is_restarted_and_the_trial_run_again(tmp_path):

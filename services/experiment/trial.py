@@ -259,6 +259,19 @@ class Observer:
                 raise CellDied(f"no truth after sim time {stamp_ns / _NS:.3f} s")
             time.sleep(0.02)
 
+    def pose_at(self, stamp_ns: int, abort: threading.Event) -> tuple[float, ...]:
+        """The hand pose (7,) of the arm state stamped ``stamp_ns`` (e.g. a primitive's last tick), waiting
+        for it: not the newest state, which is a tick or more later or earlier as the wall time goes."""
+        deadline = time.monotonic() + STATE_WAIT_S
+        while True:
+            with self._lock:
+                pose = self.poses.get(stamp_ns)
+            if pose is not None:
+                return pose
+            if abort.is_set() or time.monotonic() > deadline:
+                raise CellDied(f"no arm state at sim time {stamp_ns / _NS:.3f} s")
+            time.sleep(0.01)
+
     def pairs(self, t0_ns: int, t1_ns: int, name: str) -> list[tuple[int, np.ndarray, np.ndarray]]:
         """(stamp, hand pose (7,), object pose (7,)) for every truth sample in [t0, t1] with an arm state of
         the same stamp."""
@@ -463,11 +476,13 @@ class TrialRunner:
         if not answer.ok:  # the hold ran out first (a slow machine): the run started a few ticks late
             log.warning("%s: resume after the reset: %s", self.cell, answer.message)
 
-    def hold(self, seconds: float, abort: threading.Event) -> int:
-        """Wait ``seconds`` of sim time with the arm idle; the stamp (ns) at the end: the newest state's when
-        the wait began plus ``seconds`` (the states that came later, a few ticks or not as the wall time
-        goes, are not the window's: a verdict on it repeats in every run)."""
-        end = self.observer.state().stamp_ns + round(seconds * _NS)
+    def hold(self, seconds: float, abort: threading.Event, since_ns: int | None = None) -> int:
+        """Wait ``seconds`` of sim time with the arm idle, from ``since_ns`` (e.g. the last primitive's
+        result; None: the newest state); the stamp (ns) at the end: ``since_ns`` plus ``seconds``, not the
+        stamp of the state that ended the wait (a few ticks later or not as the wall time goes), so that a
+        verdict on the window repeats in every run."""
+        start = since_ns if since_ns is not None else self.observer.state().stamp_ns
+        end = start + round(seconds * _NS)
         self.observer.wait_state_after(end, abort)
         return end
 
@@ -553,12 +568,12 @@ class TrialRunner:
         corrections = json.loads(grasp.outputs_json or "{}").get("corrections")
         if corrections:
             metrics["corrections"] = corrections
-        t0 = self.observer.state().stamp_ns
-        hand = np.array(self.observer.state().ee_pose)
+        t0 = grasp.stamp_ns  # the grasp's last tick (the newest state may be another as the wall time goes)
+        hand = np.array(self.observer.pose_at(t0, abort))
         hand[2] += protocol.LIFT_M
-        step("lift", self._run(abort, "transport", target=hand.tolist(), planning_distance_limit_m=1.0,
-                               position_tolerance_m=LIFT_TOL_M, timeout_s=TRANSPORT_S))
-        t1 = self.hold(protocol.HOLD_S, abort)
+        lift = step("lift", self._run(abort, "transport", target=hand.tolist(), planning_distance_limit_m=1.0,
+                                      position_tolerance_m=LIFT_TOL_M, timeout_s=TRANSPORT_S))
+        t1 = self.hold(protocol.HOLD_S, abort, since_ns=lift.stamp_ns)
         try:
             judged = judge(self.observer.pairs(t0, t1, trial.object))
         except ValueError as e:

@@ -96,6 +96,7 @@ class SimService:
         self._hold: tuple[int, float, zenoh.Query, ResetRequest] | None = None
         self._holding = False
         self._resume = threading.Event()
+        self._reset_tick = 0  # the tick of the last reset: the truth is published every N ticks from it
         self._worker = CameraWorker(args.camera_renderer)
         self._watchdog_seen: dict[str, bool] = {}
         self._last_bad_log = -1e9
@@ -302,6 +303,7 @@ class SimService:
 
     def reset(self, scenario: str, seed: int) -> None:
         self.world.reset(scenario, seed)
+        self._reset_tick = self.world.tick
         with self._lock:
             self._pending_arm.clear()
             self._pending_hand.clear()
@@ -321,7 +323,7 @@ class SimService:
         for side in w.hands:
             self.bus.put(keys.hw_hand_state(self.cell, side), w.hand_hw_state(side))
         every = self.args.truth_every
-        if every > 0 and w.tick % every == 0:
+        if every > 0 and (w.tick - self._reset_tick) % every == 0:  # counted from the reset: a trial repeats
             self.bus.put(keys.truth(self.cell, "state"), w.truth())
         stream_every = self._stream_every()
         if stream_every and w.tick % stream_every == 0:
