@@ -387,7 +387,7 @@ def test_a_trial_that_cannot_be_run_is_recorded_as_error_without_a_restart(tmp_p
 
 
 class ResumeArgs:
-    name, seed, output, period_ms = "grasp", 0, None, 4
+    name, seed, output, period_ms, router = "grasp", 0, None, 4, None
 
 
 def _first_part(tmp_path, ts, dies):
@@ -498,3 +498,57 @@ def test_an_interrupted_run_stops_the_recorders_of_its_unfinished_trials(tmp_pat
         assert not (tmp_path / "traces" / ".grasp-robust-ball-00").exists()
         assert rec.stop() == trace  # the worker's own stop, later: nothing more
         assert stop_live_recorders() == 0
+
+
+# ------------------------------------------------------------------ the period the cells run at
+
+
+class _Clock:
+    """A cell's clock on the bus: ClockTicks at ``period_ms`` until closed."""
+
+    def __init__(self, session, cell: str, period_ms: float):
+        from common import keys
+        from common.messages import ClockTick
+        from common.service import Bus
+        self.stop = threading.Event()
+        bus = Bus(session)
+        ns = int(period_ms * 1e6)
+
+        def beat():
+            k = 0
+            while not self.stop.wait(0.01):
+                bus.put(keys.clock(cell), ClockTick(stamp_ns=k * ns, tick=k, period_ns=ns, mode="lockstep"))
+                k += 1
+        self.thread = threading.Thread(target=beat, daemon=True)
+        self.thread.start()
+
+    def close(self):
+        self.stop.set()
+        self.thread.join()
+
+
+class _Cell:
+    def __init__(self, cell):
+        self.cell = cell
+
+
+def test_the_run_records_the_period_its_cells_run_at_not_the_flags(capsys):
+    """Cells on a router run at the period their own ``mp experiment cells --period-ms`` gave them."""
+    from services.experiment.cli import record_period
+    with router() as ep, peer(ep) as session:
+        clocks = [_Clock(session, "expA", 8), _Clock(session, "expB", 8)]
+        try:
+            header = {"period_ms": 4}
+            args = ResumeArgs()
+            assert record_period(session, [_Cell("expA"), _Cell("expB")], header, args) == ""
+            assert header["period_ms"] == 8 and "the cells run at 8 ms" in capsys.readouterr().err
+            resumed = {"period_ms": 4, "parts": [{}]}  # a run that ran at 4 ms goes on at 4 only
+            assert "the run's period is 4 ms, the cells run at 8 ms" in record_period(
+                session, [_Cell("expA")], resumed, args)
+            clocks.append(_Clock(session, "expC", 4))
+            problem = record_period(session, [_Cell("expA"), _Cell("expC")], {}, args)
+            assert "different control periods" in problem
+            assert "expA 8 ms" in problem and "expC 4 ms" in problem
+        finally:
+            for c in clocks:
+                c.close()

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import zenoh
 
+from common.clock import wait_clock
 from common.config import zenoh_config
 from services.experiment import protocol, results
 from services.experiment.cells import LocalCell, RemoteCell, Router
@@ -39,6 +40,8 @@ from services.experiment.trial import TrialRunner, stop_live_recorders
 
 EXPERIMENTS = tuple(protocol.EXPERIMENTS)
 CELL_PREFIX = "exp"
+#: Wall seconds to wait for a cell's first clock tick once it is up.
+CLOCK_WAIT_S = 60.0
 #: The control periods a run may ask for, ms (whole 1 ms physics steps): under 2 ms the cells do not keep
 #: up on two cores; over 10 ms the grasp's contact stop and the drivers' watchdogs were never measured.
 PERIOD_MIN_MS, PERIOD_MAX_MS = 2, 10
@@ -185,7 +188,10 @@ def resume(args: argparse.Namespace, out: Path, header: dict, trials: list[proto
         raise ValueError("--resume: give the run's directory with -o DIR")
     prior = results.load(out / results.RESULTS_FILE)
     prior.setdefault("period_ms", protocol.PERIOD_MS)  # runs before the flag ran at the default
-    for key, mine in (("experiment", args.name), ("run_seed", args.seed), ("period_ms", args.period_ms)):
+    checks = [("experiment", args.name), ("run_seed", args.seed)]
+    if not args.router:  # cells on a router run at their own period: checked once they are up
+        checks.append(("period_ms", args.period_ms))
+    for key, mine in checks:
         if prior.get(key) != mine:
             raise ValueError(f"--resume: {out} is a run of {key} {prior.get(key)!r}, not {mine!r}")
     kept = [r for r in prior["trials"] if r["outcome"] != "error"]
@@ -195,6 +201,7 @@ def resume(args: argparse.Namespace, out: Path, header: dict, trials: list[proto
                                    | {"trials": len(kept)}]
     parts = [*parts, {k: header[k] for k in ("command", "commit", "started")} | {"trials": len(left)}]
     header = {**header, "started": prior.get("started", header["started"]), "parts": parts,
+              "period_ms": prior["period_ms"],
               "planned": len(kept) + len(left), "wall_s_before": float(prior.get("wall_s") or 0.0),
               "restarts_before": int(prior.get("restarts") or 0)}
     return header, kept, left
@@ -219,6 +226,10 @@ def run(args: argparse.Namespace, trials: list[protocol.Trial], out: Path, n_cel
                 if missing:
                     say(f"cell {c.cell}: {', '.join(missing)} not up (see {out / 'logs'})")
                     return 1
+            problem = record_period(session, cells, header, args)
+            if problem:
+                say(problem)
+                return 2
             say(f"{len(cells)} cell(s) up in {time.monotonic() - t0:.0f} s on {endpoint}; "
                 f"{len(trials)} trials; results in {out}")
             harness = Harness(trials, cells, lambda c: TrialRunner(session, endpoint, c.cell, out / "traces",
@@ -234,6 +245,29 @@ def run(args: argparse.Namespace, trials: list[protocol.Trial], out: Path, n_cel
         return 1
     finally:
         _stop_all(cells, router)
+
+
+def record_period(session: zenoh.Session, cells: list, header: dict, args: argparse.Namespace) -> str:
+    """Put the period the cells' clocks run at (ms, from their ``ClockTick``) in the run's header: with
+    ``--router`` the cells are another process's, started with their own ``--period-ms``.  A message
+    saying why the run cannot go on (cells at different periods, or not the resumed run's), else ""."""
+    periods = {}
+    for c in cells:
+        try:
+            periods[c.cell] = wait_clock(session, c.cell, CLOCK_WAIT_S).period_ns / 1e6
+        except TimeoutError as e:
+            return f"cell {c.cell}: {e}"
+    if len(set(periods.values())) > 1:
+        return "the cells run at different control periods: " + ", ".join(
+            f"{name} {ms:g} ms" for name, ms in periods.items())
+    ms = next(iter(periods.values()))
+    ms = int(ms) if ms == int(ms) else ms
+    if "parts" in header and header.get("period_ms") != ms:  # resumed: the part before ran at its period
+        return f"--resume: the run's period is {header.get('period_ms')} ms, the cells run at {ms} ms"
+    if ms != args.period_ms:
+        say(f"the cells run at {ms} ms (their own --period-ms; this run's {args.period_ms} ms is not theirs)")
+    header["period_ms"] = ms
+    return ""
 
 
 def _stop_all(cells: list, router: Router | None) -> None:

@@ -379,7 +379,7 @@ class SimService:
                                        f"{', '.join(missing)}", members=tuple(missing))
         return missing
 
-    def wait_commands(self, members: set[str]) -> None:
+    def wait_commands(self, members: set[str], stop: threading.Event | None = None) -> None:
         """Lockstep: wait for the command of this tick from every driver that acked it.
 
         A driver sends its command and then its ack, but the two are different publications
@@ -387,21 +387,22 @@ class SimService:
         bit-for-bit determinism, so the sim waits for the command stamped with this tick.
         """
         tick = self.world.tick
-        wanted = [(self._pending_arm, m[4:]) for m in members if m.startswith("arm-")]
-        wanted += [(self._pending_hand, m[5:]) for m in members if m.startswith("hand-")]
+        wanted = [(self._pending_arm, m[4:], m) for m in members if m.startswith("arm-")]
+        wanted += [(self._pending_hand, m[5:], m) for m in members if m.startswith("hand-")]
         deadline = time.monotonic() + self.args.lockstep_timeout_s
         with self._lock:
             first = True
             while True:
-                late = [side for pending, side in wanted if pending.get(side) is None
-                        or pending[side].tick < tick]
+                live = self._barrier.members  # a driver that left (stopped, died) sends nothing more
+                late = [side for pending, side, member in wanted
+                        if (pending.get(side) is None or pending[side].tick < tick) and member in live]
                 if late and first:
                     self.commands_after_ack += 1
                 first = False
                 left = deadline - time.monotonic()
-                if not late or left <= 0:
+                if not late or left <= 0 or (stop is not None and stop.is_set()):
                     break
-                self._lock.wait(left)
+                self._lock.wait(min(left, POLL_S))  # slices: SIGINT is seen while a command is late
         if late:
             self.event("lockstep_timeout", f"tick {tick}: acked but no command of this tick from {late}",
                        members=tuple(late))
@@ -432,7 +433,7 @@ class SimService:
             self.publish_tick()
             if self.mode == "lockstep":
                 missing = self.wait_acks(stop, members)
-                self.wait_commands(members - set(missing))
+                self.wait_commands(members - set(missing), stop)
             else:
                 t0, paced_from = self._pace(t0, paced_from)
             self.apply_commands()
