@@ -287,24 +287,33 @@ def test_the_arm_is_free_for_the_next_primitive_as_soon_as_a_result_is_heard(cel
         follow.close()
 
 
-def test_a_perceptual_primitive_asks_perception_over_the_bus_and_fails_named_without_it(cell):
-    """A scripted perception neighbour (in this test process) answers the real executor's detect_objects."""
-    _, session, _ = cell
-    top = (0.5, -0.2, 0.82, 0.0, 1.0, 0.0, 0.0)  # a top approach: hand z down
-    found = DetectReply(stamp_ns=1, n_points=900, clusters=(ObjectCluster(
-        centroid=(0.5, -0.2, 0.79), axes=tuple(np.eye(3).ravel().tolist()), extent=(0.06, 0.06, 0.07),
-        top_z=0.82, n_points=900, approaches=(top,)),))
-    asked = []
+#: One object on the table, seen from above: what the scripted perception answers.
+FOUND = DetectReply(stamp_ns=1, n_points=900, clusters=(ObjectCluster(
+    centroid=(0.5, -0.2, 0.79), axes=tuple(np.eye(3).ravel().tolist()), extent=(0.06, 0.06, 0.07),
+    top_z=0.82, n_points=900, approaches=((0.5, -0.2, 0.82, 0.0, 1.0, 0.0, 0.0),)),))  # top: hand z down
 
-    def answer(query) -> None:
-        asked.append(codec.decode(query.payload, DetectRequest))
-        send_reply(query, found)
 
+def detect_with_scripted_perception(session, answer) -> PrimitiveResult | None:
+    """``detect_objects`` on the real executor, a queryable of this process (``answer(query)``) as
+    perception."""
     fake = session.declare_queryable(keys.perception_detect(CELL), answer)
     try:
         _, result = run_primitive(session, CELL, SIDE, "detect_objects", {"pick": "largest"}, 120.0)
     finally:
         fake.undeclare()
+    return result
+
+
+def test_a_perceptual_primitive_asks_perception_over_the_bus_and_fails_named_without_it(cell):
+    """A scripted perception neighbour (in this test process) answers the real executor's detect_objects."""
+    _, session, _ = cell
+    asked = []
+
+    def answer(query) -> None:
+        asked.append(codec.decode(query.payload, DetectRequest))
+        send_reply(query, FOUND)
+
+    result = detect_with_scripted_perception(session, answer)
     assert result is not None and result.event == "found", result
     approach = json.loads(result.outputs_json)["approach"]
     assert approach[:2] == pytest.approx([0.5, -0.2]) and approach[2] > 0.82 + 0.1  # the Barrett's fingers
@@ -321,19 +330,12 @@ def test_in_lockstep_a_slow_query_takes_a_tick_of_sim_time_not_its_wall_time(cel
     """The executor holds the tick while the query is open, so the cell waits: the sim time the primitive
     takes does not depend on how long perception took (a trial repeats tick for tick)."""
     _, session, _ = cell
-    found = DetectReply(stamp_ns=1, n_points=900, clusters=(ObjectCluster(
-        centroid=(0.5, -0.2, 0.79), axes=tuple(np.eye(3).ravel().tolist()), extent=(0.06, 0.06, 0.07),
-        top_z=0.82, n_points=900, approaches=((0.5, -0.2, 0.82, 0.0, 1.0, 0.0, 0.0),)),))
 
     def answer(query) -> None:
         time.sleep(ANSWER_DELAY_S)  # a zenoh callback thread: the reply goes when it returns
-        send_reply(query, found)
+        send_reply(query, FOUND)
 
-    fake = session.declare_queryable(keys.perception_detect(CELL), answer)
-    try:
-        _, result = run_primitive(session, CELL, SIDE, "detect_objects", {"pick": "largest"}, 120.0)
-    finally:
-        fake.undeclare()
+    result = detect_with_scripted_perception(session, answer)
     assert result is not None and result.event == "found", result
     # free-running, the 0.5 s wall would be hundreds of 4 ms ticks; held, the answer is in by the next one
     assert result.ticks <= 3, f"{result.ticks} ticks ({result.duration_s:.3f} s sim) for one query"
