@@ -265,7 +265,9 @@ def test_lockstep_joint_velocity_command_moves_the_joint(bus_endpoint, client, t
     sim = start_sim(bus_endpoint, tmp_path, cell, "--clock", "lockstep", "--wait-members", "1")
     try:
         assert wait_alive(client, keys.alive(cell, "sim"), START_TIMEOUT_S), log_of(sim)
-        drv = LockstepDriver(client, cell)
+        # named as the arm's driver: the sim then waits for its command of each tick, as it does for the
+        # real driver's (as "tester" a command delivered after its ack was a tick late: 2 of 100 lost, CI)
+        drv = LockstepDriver(client, cell, "arm-right")
         qd = np.array([0.2, -0.1, 0.3, 0.2, -0.3, 0.4, 0.5])
         start = drv.states.get()
         t0 = drv.step(qd).tick  # the command of tick t0 acts from t0 to t0 + 1
