@@ -23,7 +23,7 @@ from common.geometry import down_rotation, quat_to_rot
 from common.messages import HandCommand
 from services.arm.kinematics import LIMIT_MARGIN_RAD, damped_pinv_solve
 from services.executor.harness import InProcessCell
-from services.executor.primitive import Commands, CommonParams, ParamError, Registry, make_params
+from services.executor.primitive import Commands, CommonParams, Outcome, ParamError, Registry, make_params
 from services.executor.primitives.unscrew import (
     FINGERS_CENTRE,
     UnscrewBarrett,
@@ -183,6 +183,24 @@ def test_a_non_finite_state_is_a_clear_failure():
     bad = dataclasses.replace(tick, arm=dataclasses.replace(tick.arm, wrench=(math.nan,) * 6))
     out = prim.update(bad)
     assert out.event == "failure" and "non-finite" in out.message
+
+
+def test_the_approach_stops_when_the_hand_meets_something_on_the_way():
+    """Pressing on toward the initial pose against an obstacle ends in failure at once, named, with the arm
+    stopped (bottle 4's hand pressed on at 382 N for 240 s before this check)."""
+    from services.executor.primitives.unscrew import APPROACH_FORCE_LIMIT_N
+    cell = InProcessCell("empty")
+    tick = cell.tick_of("right")
+    below = (*tick.arm.ee_pose[:2], tick.arm.ee_pose[2] - 0.1, *tick.arm.ee_pose[3:])  # 10 cm down
+    prim = UnscrewBarrett(UnscrewParams(), CommonParams(approach=below), cell.embodiment("right"))
+    prim.initialise(tick)
+    assert prim.phase == "approach"
+    assert not isinstance(prim.update(tick), Outcome)  # free: it servos on
+    pressed = (0.0, 0.0, -(APPROACH_FORCE_LIMIT_N + 1.0), 0.0, 0.0, 0.0)
+    out = prim.update(dataclasses.replace(tick, arm=dataclasses.replace(tick.arm, wrench=pressed)))
+    assert isinstance(out, Outcome) and out.event == "failure" and "the hand met something" in out.message
+    assert out.measurements["approach_force_n"] == pytest.approx(APPROACH_FORCE_LIMIT_N + 1.0)
+    assert prim.terminate(tick, out).twist == (0.0,) * 6
 
 
 @pytest.mark.parametrize("side", ["right", "left"])

@@ -104,6 +104,12 @@ FINGERS_CENTRE = {
 }
 
 
+#: Wrist force (N, tared) that ends the servo to the initial pose: the hand met something on the way.  Free
+#: approaches read 4.5 to 4.9 N (their inertia); bottle 4's hand, stopped 13 cm over the cap, pressed on at
+#: 382 N for the primitive's 240 s (8 ms, Dec. 23).
+APPROACH_FORCE_LIMIT_N = 20.0
+
+
 class UnscrewEvent:
     """The unscrew primitive's own events (besides success, failure, timeout, preempted)."""
     CAP_LOST = "cap_lost"
@@ -337,7 +343,12 @@ class _Unscrew(Primitive):
 
     # -------------------------------------------------------------- phases
 
-    def _phase_approach(self, tick: Tick) -> Commands:
+    def _phase_approach(self, tick: Tick) -> Commands | Outcome:
+        force = float(np.linalg.norm(tick.arm.wrench[:3]))
+        if force > APPROACH_FORCE_LIMIT_N:  # something is in the way: stop rather than press on
+            return self._end(BaseEvent.FAILURE.value, f"unscrew: {force:.1f} N at the wrist on the way to "
+                             f"the initial pose, over {APPROACH_FORCE_LIMIT_N} N: the hand met something",
+                             tick, approach_force_n=force)
         e_pos, e_rot = self._pose_error(tick)
         if e_pos < POSE_TOL_M and e_rot < POSE_TOL_RAD:
             self._enter("open", tick)
