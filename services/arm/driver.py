@@ -261,7 +261,10 @@ class ArmDriver:
             self._last_tick[cmd.source] = cmd.tick
             return False
 
-    def _accept(self, build) -> bool:
+    def _accept(self, cmd, build) -> bool:
+        """Take ``cmd`` by ``build()``: False if it is stale (dropped) or refused (the arm holds)."""
+        if self._stale(cmd):
+            return False
         try:
             build()
         except Refused as e:
@@ -277,8 +280,6 @@ class ArmDriver:
     def set_twist(self, cmd: TwistCommand) -> bool:
         """Stream a hand twist (base or hand frame).  Returns False (and reports ``refused``) if refused,
         or (``stale``) if its source sent a command of a later tick before."""
-        if self._stale(cmd):
-            return False
 
         def build():
             if cmd.frame not in TWIST_FRAMES:
@@ -302,12 +303,10 @@ class ArmDriver:
                 self._start_stream("twist")
                 self._guard_n = guard
 
-        return self._accept(build)
+        return self._accept(cmd, build)
 
     def set_joint_velocity(self, cmd: JointVelocityCommand) -> bool:
         """Stream joint velocities.  Returns False (and reports ``refused``) if refused, or stale."""
-        if self._stale(cmd):
-            return False
 
         def build():
             qd = _floats(cmd.qd, N_JOINTS, "JointVelocityCommand.qd")
@@ -322,7 +321,7 @@ class ArmDriver:
                 self._qd_ref = qd
                 self._start_stream("joint_velocity")
 
-        return self._accept(build)
+        return self._accept(cmd, build)
 
     def _trajectory_limit(self, values, default: np.ndarray, field: str, cap: bool) -> np.ndarray:
         if len(values) == 0:
@@ -341,8 +340,6 @@ class ArmDriver:
         Waypoints must lie inside the joint range shrunk by the limit margin (the driver never moves a
         joint into the margin).  Velocity limits above the model's are capped to it.  False, too, if stale.
         """
-        if self._stale(cmd):
-            return False
 
         def build():
             if len(cmd.waypoints) == 0:
@@ -371,7 +368,7 @@ class ArmDriver:
                 self._mode = "trajectory"
                 self._trajectory = _Trajectory(waypoints, vel, acc, jerk, cmd.source)
 
-        return self._accept(build)
+        return self._accept(cmd, build)
 
     def tare(self, request: TareRequest | None = None) -> TareReply:
         """Take the current wrench as zero (``reset``: back to zero offset).  Not ok before any state."""

@@ -5,13 +5,13 @@ primitive asks through its embodiment's :class:`QueryPort` (``Embodiment.queries
 ``concurrent.futures.Future``, which it polls tick by tick while the arm holds still.
 
 * :class:`BusQueryPort`: the executor's, a small thread pool running ``common.service.Bus.query``.
+* :class:`NoQueries`: an embodiment without a bus (the in-process harness unless a test gives one):
+  every question fails at once with the reason.
 
 Every port is also an :class:`OffTick`: it keeps the futures of the work started off the control tick
 (its queries, and what a primitive gives it with :meth:`OffTick.track`, e.g. the transport's planner), so
 that an executor in a lockstep cell can hold the tick until that work is done.  The sim time such work
 takes is then one tick, whatever its wall time, and a trial runs the same way every time it is run.
-* :class:`NoQueries`: an embodiment without a bus (the in-process harness unless a test gives one):
-  every question fails at once with the reason.
 """
 
 from __future__ import annotations

@@ -24,10 +24,9 @@ waits meanwhile, so the work takes one tick of sim time whatever its wall time: 
 tick.  ``hold_s`` stays under the drivers' waits for their commanders (5 s), so that a longer wait costs
 a tick more instead of a timeout: a driver that gave up on the executor would take the held tick's
 commands as late ones (a trajectory sent after it was then overridden by the held tick's twist).
-Likewise it keeps the last tick of a primitive, its result
-published, for up to :data:`LINGER_S` until the next run comes (the broker and the experiment send it on
-hearing the result): the next primitive starts at the next tick, so a plan's nodes follow each other at
-the same ticks in every run.
+Likewise it keeps the last tick of a primitive, its result published, for up to :data:`LINGER_S` until
+the next run comes (the broker and the experiment send it on hearing the result): the next primitive
+starts at the next tick, so a plan's nodes follow each other at the same ticks in every run.
 """
 
 from __future__ import annotations
@@ -139,7 +138,6 @@ class ExecutorService:
         self.hold_s = hold_s
         self._work = vocabulary.embodiment.queries if hasattr(vocabulary.embodiment.queries, "wait_idle") \
             else None
-        self.held_ticks = 0  # ticks held for work off the tick (a count for tests and logs)
         self.side = vocabulary.embodiment.side
         self.name = f"executor-{self.side}"
         self.feedback_every = max(1, int(feedback_every))
@@ -155,6 +153,7 @@ class ExecutorService:
         self._hand: HandState | None = None
         self._last_stamp_ns = 0
         self._members: tuple[LockstepMember, LockstepMember] | None = None
+        self._reset_stamp_ns = 0  # the sim stamp of the cell's last reset (Tick.reset_stamp_ns)
         c, s = cell, self.side
         kinds = {"twist": TwistCommand, "joint_velocity": JointVelocityCommand,
                  "trajectory": JointTrajectoryCommand}
@@ -169,7 +168,6 @@ class ExecutorService:
             self.bus.subscribe(keys.hand_state(c, s), HandState, self._on_hand_state, self._bad_state),
             self.bus.subscribe(keys.sim_event(c), SimEvent, self._on_sim_event),
         ]
-        self._reset_stamp_ns = 0  # the sim stamp of the cell's last reset (Tick.reset_stamp_ns)
         self._queryables = [
             session.declare_queryable(keys.executor_run(c, s), self._on_run),
             session.declare_queryable(keys.executor_cancel(c, s), self._on_cancel),
@@ -328,9 +326,8 @@ class ExecutorService:
     def run(self, stop: threading.Event) -> None:
         while (st := self._next_arm_state(stop)) is not None:
             with self._lock:
-                if self._current is None and self._pending is not None:
+                if self._current is None and self._pending is not None:  # a member since submit()
                     self._current, self._pending = self._pending, None
-                    self._join()
                 ex = self._current
             if ex is None:
                 continue
@@ -416,7 +413,6 @@ class ExecutorService:
         stamp, n, src = tick.stamp_ns, tick.tick, self.name
         arm_sent = hand_sent = 0
         if self.hold_s > 0 and self._work is not None and self._work.busy():
-            self.held_ticks += 1
             if not self._work.wait_idle(self.hold_s):
                 self.log.info("tick %d: work off the tick still open after %.1f s; going on", n, self.hold_s)
         if cmd.tare:

@@ -238,39 +238,38 @@ class Observer:
         with self._lock:
             return self.last_state
 
-    def wait_state_after(self, stamp_ns: int, abort: threading.Event) -> ArmState:
+    @staticmethod
+    def _poll(get, abort: threading.Event, missing: str):
+        """``get()`` once it is not None (polled), or CellDied saying ``missing`` after STATE_WAIT_S."""
         deadline = time.monotonic() + STATE_WAIT_S
         while True:
-            st = self.state()
-            if st is not None and st.stamp_ns > stamp_ns:
-                return st
+            got = get()
+            if got is not None:
+                return got
             if abort.is_set() or time.monotonic() > deadline:
-                raise CellDied(f"no arm state after sim time {stamp_ns / _NS:.3f} s")
+                raise CellDied(missing)
             time.sleep(0.02)
 
+    def wait_state_after(self, stamp_ns: int, abort: threading.Event) -> ArmState:
+        def newer():
+            st = self.state()
+            return st if st is not None and st.stamp_ns > stamp_ns else None
+        return self._poll(newer, abort, f"no arm state after sim time {stamp_ns / _NS:.3f} s")
+
     def wait_truth_after(self, stamp_ns: int, abort: threading.Event) -> TruthState:
-        deadline = time.monotonic() + STATE_WAIT_S
-        while True:
+        def newer():
             with self._lock:
                 t = self.truths[-1] if self.truths else None
-            if t is not None and t.stamp_ns > stamp_ns:
-                return t
-            if abort.is_set() or time.monotonic() > deadline:
-                raise CellDied(f"no truth after sim time {stamp_ns / _NS:.3f} s")
-            time.sleep(0.02)
+            return t if t is not None and t.stamp_ns > stamp_ns else None
+        return self._poll(newer, abort, f"no truth after sim time {stamp_ns / _NS:.3f} s")
 
     def pose_at(self, stamp_ns: int, abort: threading.Event) -> tuple[float, ...]:
         """The hand pose (7,) of the arm state stamped ``stamp_ns`` (e.g. a primitive's last tick), waiting
         for it: not the newest state, which is a tick or more later or earlier as the wall time goes."""
-        deadline = time.monotonic() + STATE_WAIT_S
-        while True:
+        def exact():
             with self._lock:
-                pose = self.poses.get(stamp_ns)
-            if pose is not None:
-                return pose
-            if abort.is_set() or time.monotonic() > deadline:
-                raise CellDied(f"no arm state at sim time {stamp_ns / _NS:.3f} s")
-            time.sleep(0.01)
+                return self.poses.get(stamp_ns)
+        return self._poll(exact, abort, f"no arm state at sim time {stamp_ns / _NS:.3f} s")
 
     def pairs(self, t0_ns: int, t1_ns: int, name: str) -> list[tuple[int, np.ndarray, np.ndarray]]:
         """(stamp, hand pose (7,), object pose (7,)) for every truth sample in [t0, t1] with an arm state of
@@ -476,13 +475,12 @@ class TrialRunner:
         if not answer.ok:  # the hold ran out first (a slow machine): the run started a few ticks late
             log.warning("%s: resume after the reset: %s", self.cell, answer.message)
 
-    def hold(self, seconds: float, abort: threading.Event, since_ns: int | None = None) -> int:
-        """Wait ``seconds`` of sim time with the arm idle, from ``since_ns`` (e.g. the last primitive's
-        result; None: the newest state); the stamp (ns) at the end: ``since_ns`` plus ``seconds``, not the
-        stamp of the state that ended the wait (a few ticks later or not as the wall time goes), so that a
-        verdict on the window repeats in every run."""
-        start = since_ns if since_ns is not None else self.observer.state().stamp_ns
-        end = start + round(seconds * _NS)
+    def hold(self, since_ns: int, seconds: float, abort: threading.Event) -> int:
+        """Wait ``seconds`` of sim time with the arm idle, from ``since_ns`` (the last primitive's result);
+        the stamp (ns) at the end: ``since_ns`` plus ``seconds``, not the stamp of the state that ended the
+        wait (a few ticks later or not as the wall time goes), so that a verdict on the window repeats in
+        every run."""
+        end = since_ns + round(seconds * _NS)
         self.observer.wait_state_after(end, abort)
         return end
 
@@ -573,7 +571,7 @@ class TrialRunner:
         hand[2] += protocol.LIFT_M
         lift = step("lift", self._run(abort, "transport", target=hand.tolist(), planning_distance_limit_m=1.0,
                                       position_tolerance_m=LIFT_TOL_M, timeout_s=TRANSPORT_S))
-        t1 = self.hold(protocol.HOLD_S, abort, since_ns=lift.stamp_ns)
+        t1 = self.hold(lift.stamp_ns, protocol.HOLD_S, abort)
         try:
             judged = judge(self.observer.pairs(t0, t1, trial.object))
         except ValueError as e:
