@@ -185,22 +185,52 @@ def test_a_non_finite_state_is_a_clear_failure():
     assert out.event == "failure" and "non-finite" in out.message
 
 
+def _approach_from(tick, down_m: float) -> tuple[float, ...]:
+    """The hand's pose ``down_m`` below where it is (the unscrew's ``approach``)."""
+    return (*tick.arm.ee_pose[:2], tick.arm.ee_pose[2] - down_m, *tick.arm.ee_pose[3:])
+
+
+def _pressed(tick, force_n: float):
+    wrench = (0.0, 0.0, -force_n, 0.0, 0.0, 0.0)
+    return dataclasses.replace(tick, arm=dataclasses.replace(tick.arm, wrench=wrench))
+
+
 def test_the_approach_stops_when_the_hand_meets_something_on_the_way():
-    """Pressing on toward the initial pose against an obstacle ends in failure at once, named, with the arm
-    stopped (bottle 4's hand pressed on at 382 N for 240 s before this check)."""
+    """Pressing on toward the initial pose against an obstacle far from it ends in failure at once, named,
+    with the arm stopped (bottle 4's hand pressed on at 382 N for 240 s before this check)."""
     from services.executor.primitives.unscrew import APPROACH_FORCE_LIMIT_N
     cell = InProcessCell("empty")
     tick = cell.tick_of("right")
-    below = (*tick.arm.ee_pose[:2], tick.arm.ee_pose[2] - 0.1, *tick.arm.ee_pose[3:])  # 10 cm down
-    prim = UnscrewBarrett(UnscrewParams(), CommonParams(approach=below), cell.embodiment("right"))
+    prim = UnscrewBarrett(UnscrewParams(), CommonParams(approach=_approach_from(tick, 0.1)),
+                          cell.embodiment("right"))
     prim.initialise(tick)
     assert prim.phase == "approach"
     assert not isinstance(prim.update(tick), Outcome)  # free: it servos on
-    pressed = (0.0, 0.0, -(APPROACH_FORCE_LIMIT_N + 1.0), 0.0, 0.0, 0.0)
-    out = prim.update(dataclasses.replace(tick, arm=dataclasses.replace(tick.arm, wrench=pressed)))
+    out = prim.update(_pressed(tick, APPROACH_FORCE_LIMIT_N + 1.0))
     assert isinstance(out, Outcome) and out.event == "failure" and "the hand met something" in out.message
+    assert "100 mm short" in out.message
     assert out.measurements["approach_force_n"] == pytest.approx(APPROACH_FORCE_LIMIT_N + 1.0)
     assert prim.terminate(tick, out).twist == (0.0,) * 6
+
+
+def test_contact_just_short_of_the_initial_pose_starts_the_pinch_from_there():
+    """Bottle 4's open fingertips meet its jar's shoulder 5-10 mm above the pose: the hand backs off
+    CONTACT_BACKOFF_M along its z axis and pinches from there, reporting how short it stopped."""
+    from services.executor.primitives.unscrew import APPROACH_FORCE_LIMIT_N, CONTACT_BACKOFF_M, CONTACT_ZONE_M
+    cell = InProcessCell("empty")
+    tick = cell.tick_of("right")
+    short_m = CONTACT_ZONE_M / 2
+    prim = UnscrewBarrett(UnscrewParams(), CommonParams(approach=_approach_from(tick, short_m)),
+                          cell.embodiment("right"))
+    prim.initialise(tick)
+    below = prim.update(_pressed(tick, APPROACH_FORCE_LIMIT_N - 1.0))
+    assert below.twist[2] < 0.0  # below the limit: on down
+    out = prim.update(_pressed(tick, APPROACH_FORCE_LIMIT_N + 1.0))
+    assert not isinstance(out, Outcome) and out.twist == (0.0,) * 6
+    assert prim.phase == "open"
+    here, z = np.array(tick.arm.ee_pose[:3]), quat_to_rot(tick.arm.ee_pose[3:])[:, 2]
+    np.testing.assert_allclose(prim.home_pos, here - z * CONTACT_BACKOFF_M, atol=1e-12)
+    assert prim._measure(tick)["approach_short_m"] == pytest.approx(short_m)
 
 
 @pytest.mark.parametrize("side", ["right", "left"])

@@ -6,7 +6,8 @@ Barrett's palm 12.5 cm above the cap's seat, its pads close on the side; the SDH
 inner edges of its longer fingertips close on it, leaning inward; the middle of the grasping fingers,
 :data:`FINGERS_CENTRE`, on the cap's axis); with the common ``approach`` pose it first servoes the
 hand there with a Cartesian twist.  That start pose is the *initial pose* it returns to between
-twists.  Each cycle:
+twists; should the fingers meet the bottle just short of that pose (a short cap on a wide body), the
+initial pose is where they met it, backed off 2 mm.  Each cycle:
 
 * ``pinch``: the preshape chosen from GRASPING_FINGERS (2: ``pinch``, 3: ``spherical``) closes in the
   hand driver's ``force`` mode until every grasping fingertip presses FINGER_GRASPING_FORCE, judged
@@ -15,7 +16,8 @@ twists.  Each cycle:
   fingers, parallel to hand z (the twist centre of Fig. 3.13), the fingers still in ``force`` mode so
   that they keep closing when the contact is lost; it ends early on UNSCREW_TORQUE_LIMIT (wrist
   torque about hand z) or when the fingers are closer than FINGER_MIN_DISTANCE (closed on nothing);
-* ``pull``: the hand backs off along the cap axis; PULL_FORCE_LIMIT (the cap is still screwed on) or
+* ``pull``: the fingers hold their squeeze (the hand driver's ``stop``: a finger in contact keeps its
+  reference) and the hand backs off along the cap axis; PULL_FORCE_LIMIT (the cap is still screwed on) or
   FINGER_MIN_DISTANCE (cap lost) -> ``release`` (open to the pre-pinch aperture), ``return`` to the
   initial pose and pinch again; pulled further than CAP_REMOVED_DISTANCE with the cap still between
   the fingers -> success.
@@ -104,10 +106,15 @@ FINGERS_CENTRE = {
 }
 
 
-#: Wrist force (N, tared) that ends the servo to the initial pose: the hand met something on the way.  Free
-#: approaches read 4.5 to 4.9 N (their inertia); bottle 4's hand, stopped 13 cm over the cap, pressed on at
-#: 382 N for the primitive's 240 s (8 ms, Dec. 23).
-APPROACH_FORCE_LIMIT_N = 20.0
+#: Wrist force (N, tared) that counts as contact on the way to the initial pose.  Free approaches read 4.5 to
+#: 4.9 N (the hand's inertia when the servo starts); bottle 4's open fingertips met its jar's shoulder and the
+#: wrist read 0.6, 12 and 47 N in three ticks (8 ms, Dec. 23), then 382 N for the primitive's 240 s.
+APPROACH_FORCE_LIMIT_N = 10.0
+#: Contact this close to the initial pose is the fingers meeting the bottle at the cap: a short cap on a wide
+#: body (bottle 4: 13 mm on 76 mm), where the open fingertips reach below the cap.  The hand then backs off
+#: CONTACT_BACKOFF_M along its z axis and takes that as the initial pose; contact farther away is a failure.
+CONTACT_ZONE_M = 0.015
+CONTACT_BACKOFF_M = 0.002
 
 
 class UnscrewEvent:
@@ -224,6 +231,7 @@ class _Unscrew(Primitive):
         self.regrasps = 0
         self.corrections = 0
         self.correction_total = np.zeros(3)
+        self.approach_short_m = 0.0  # how far short of the initial pose the approach met the bottle
         self.lost_in_row = 0
         self.torque_in_row = 0
         self._phase_ns = 0
@@ -329,7 +337,8 @@ class _Unscrew(Primitive):
     def _measure(self, tick: Tick, **extra: float) -> dict[str, float]:
         m = {"twist_moves": float(self.twist_moves), "regrasps": float(self.regrasps),
              "corrections": float(self.corrections), "elapsed_s": (tick.stamp_ns - self.start_ns) * 1e-9,
-             "correction_m": float(np.linalg.norm(self.correction_total))}
+             "correction_m": float(np.linalg.norm(self.correction_total)),
+             "approach_short_m": self.approach_short_m}
         m.update(extra)
         self.measurements = m
         return m
@@ -345,15 +354,26 @@ class _Unscrew(Primitive):
 
     def _phase_approach(self, tick: Tick) -> Commands | Outcome:
         force = float(np.linalg.norm(tick.arm.wrench[:3]))
-        if force > APPROACH_FORCE_LIMIT_N:  # something is in the way: stop rather than press on
-            return self._end(BaseEvent.FAILURE.value, f"unscrew: {force:.1f} N at the wrist on the way to "
-                             f"the initial pose, over {APPROACH_FORCE_LIMIT_N} N: the hand met something",
-                             tick, approach_force_n=force)
         e_pos, e_rot = self._pose_error(tick)
+        if force > APPROACH_FORCE_LIMIT_N:  # something is in the way: stop rather than press on
+            if e_pos < CONTACT_ZONE_M:  # on the bottle, just short of the pose: start from here
+                self._stop_short(tick)
+                self._enter("open", tick)
+                return STOP
+            return self._end(BaseEvent.FAILURE.value, f"unscrew: {force:.1f} N at the wrist on the way to "
+                             f"the initial pose, {e_pos * 1e3:.0f} mm short of it (over "
+                             f"{APPROACH_FORCE_LIMIT_N} N, farther than {CONTACT_ZONE_M * 1e3:.0f} mm): the "
+                             f"hand met something", tick, approach_force_n=force, approach_short_m=e_pos)
         if e_pos < POSE_TOL_M and e_rot < POSE_TOL_RAD:
             self._enter("open", tick)
             return STOP
         return self._servo(tick, self.home_pos, self.home_rot)
+
+    def _stop_short(self, tick: Tick) -> None:
+        """The pose where the approach met the bottle, backed off along hand z, becomes the initial pose."""
+        here, rot = np.asarray(tick.arm.ee_pose[:3], dtype=float), quat_to_rot(tick.arm.ee_pose[3:])
+        self.approach_short_m = float(np.linalg.norm(self.home_pos - here))
+        self.home_pos = here - rot[:, 2] * CONTACT_BACKOFF_M
 
     def _phase_open(self, tick: Tick) -> Commands:
         """Wait for the pinch preshape at the release aperture, holding the initial pose."""
@@ -442,7 +462,9 @@ class _Unscrew(Primitive):
             self.pull_rot = quat_to_rot(tick.arm.ee_pose[3:])
             self._wrench = None
             self._enter("pull", tick)
-            return STOP
+            # the fingers hold their squeeze from here: two force loops on a freed cap pinched at different
+            # heights tug it between them until it tips out of the pads (bottle 1, Dec. 23)
+            return Commands(twist=(0.0,) * 6, hand=_hand_cmd("stop"))
         pos, rot = self._twist_target(angle)
         w_ff = self.twist_axis * speed
         v_ff = np.cross(w_ff, np.asarray(tick.arm.ee_pose[:3]) - self.pivot)
