@@ -44,6 +44,7 @@ from services.executor.primitives.perception import (
     open_span_m,
     rect_gap,
 )
+from services.executor.queries import OffTick
 from services.experiment.box_truth import box_of, objects_in_box
 from services.hand.hands import KINDS
 from services.perception.local import LocalPerception
@@ -65,10 +66,11 @@ POSE_TOL_M = 1e-9
 # ------------------------------------------------------------------ detect_objects in a box
 
 
-class _Port:
+class _Port(OffTick):
     """Answers every detect with ``reply`` (its stamp replaced by the next of ``stamps``)."""
 
     def __init__(self, reply: DetectReply, stamps=(1,)):
+        super().__init__()
         self.reply, self.stamps = reply, list(stamps)
 
     def ask(self, key, request, reply_cls, timeout_s):

@@ -20,15 +20,17 @@ from common.messages import CapReply, DetectReply, ObjectCluster
 from services.executor.harness import InProcessCell
 from services.executor.primitive import ParamError, Registry, make_params
 from services.executor.primitives.perception import ACROSS_TURN_RAD, FINGERTIP_M, DetectCap, DetectObjects
+from services.executor.queries import NoQueries, OffTick
 
 HELD_STILL_M = 1e-3  # the hand moves less than this while the primitive waits for the answer
 POSE_TOL = 1e-9
 
 
-class ScriptedPort:
+class ScriptedPort(OffTick):
     """Answers every ``ask`` with ``reply`` (or raises ``error``) once ``delay_ticks`` polls have passed."""
 
     def __init__(self, reply=None, error: Exception | None = None):
+        super().__init__()
         self.reply, self.error = reply, error
         self.asked: list[tuple[str, object]] = []
 
@@ -98,7 +100,7 @@ def test_none_left_error_and_no_answer_are_told_apart():
     assert err.event == "failure" and "perception: no depth image" in err.message
     lost = run(DetectObjects, {}, ScriptedPort(error=TimeoutError("query x: no reply")))[0].outcome
     assert lost.event == "failure" and "perception did not answer: query x: no reply" in lost.message
-    alone = run(DetectObjects, {}, None)[0].outcome  # no port at all: the harness has no bus
+    alone = run(DetectObjects, {}, NoQueries())[0].outcome  # the default port: no bus
     assert alone.event == "failure" and "no bus" in alone.message
 
 

@@ -111,8 +111,8 @@ class InProcessCell:
         t = self.tick_of(side)
         # work the primitive starts off the tick (its planner, its queries) takes one tick, as a lockstep
         # executor makes it take: the run does not depend on wall time
-        port = getattr(getattr(primitive, "embodiment", None), "queries", None)
-        wait_idle = getattr(port, "wait_idle", None) or (lambda timeout_s: True)
+        embodiment = getattr(primitive, "embodiment", None)
+        wait_idle = embodiment.queries.wait_idle if embodiment is not None else (lambda timeout_s: True)
         cmd = primitive.initialise(t)
         wait_idle(WORK_WAIT_S)
         outcome = None

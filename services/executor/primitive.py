@@ -28,6 +28,7 @@ from collections.abc import Mapping
 from typing import Any, ClassVar
 
 from common.messages import ArmState, HandCommand, HandState, Pose
+from services.executor.queries import NoQueries, OffTick
 
 # ------------------------------------------------------------------ parameters
 
@@ -218,8 +219,9 @@ class Embodiment:
     hand_kind: str  # "barrett" | "sdh2" | "parallel"
     fingers: tuple[str, ...]
     period_s: float  # control period
-    #: how a primitive asks other services (``services.executor.queries.QueryPort``); None: no bus
-    queries: Any = dataclasses.field(default=None, compare=False, repr=False)
+    #: how a primitive asks other services and tracks its work off the tick (``services.executor.queries``);
+    #: the default has no bus: every question fails at once, naming it
+    queries: OffTick = dataclasses.field(default_factory=NoQueries, compare=False, repr=False)
 
 
 def cell_model(embodiment: Embodiment) -> str:

@@ -136,8 +136,7 @@ class ExecutorService:
                  feedback_every: int = 25, tare_timeout_s: float = 5.0, hold_s: float = 0.0):
         self.session, self.cell, self.voc, self.log = session, cell, vocabulary, log
         self.hold_s = hold_s
-        self._work = vocabulary.embodiment.queries if hasattr(vocabulary.embodiment.queries, "wait_idle") \
-            else None
+        self._work = vocabulary.embodiment.queries
         self.side = vocabulary.embodiment.side
         self.name = f"executor-{self.side}"
         self.feedback_every = max(1, int(feedback_every))
@@ -412,7 +411,7 @@ class ExecutorService:
         numbers (arm, hand)."""
         stamp, n, src = tick.stamp_ns, tick.tick, self.name
         arm_sent = hand_sent = 0
-        if self.hold_s > 0 and self._work is not None and self._work.busy():
+        if self.hold_s > 0 and self._work.busy():
             if not self._work.wait_idle(self.hold_s):
                 self.log.info("tick %d: work off the tick still open after %.1f s; going on", n, self.hold_s)
         if cmd.tare:

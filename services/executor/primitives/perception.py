@@ -27,7 +27,6 @@ from services.executor.primitive import STOP, BaseEvent, Commands, Outcome, Para
 from services.executor.primitives import approach_error
 from services.executor.primitives.basic import BASE_EVENTS
 from services.executor.primitives.unscrew import FINGERS_CENTRE
-from services.executor.queries import NoQueries
 
 #: Fingertips past the hand frame along its z, open hand, per hand kind (m; models/*.xml).
 FINGERTIP_M = {"barrett": 0.144, "sdh2": 0.175, "parallel": 0.054}
@@ -172,7 +171,7 @@ class _Asking(Primitive):
 
     @property
     def port(self):
-        return self.embodiment.queries or NoQueries()
+        return self.embodiment.queries
 
     def fingertip_m(self, override: float | None) -> float:
         return kind_default(FINGERTIP_M, self.embodiment, override, f"{self.name}: fingertip_m")

@@ -472,9 +472,7 @@ class Transport(Primitive):
         q = np.asarray(tick.arm.q, dtype=float)
 
         done: concurrent.futures.Future = concurrent.futures.Future()
-        track = getattr(self.embodiment.queries, "track", None)
-        if track is not None:  # work off the tick: a lockstep executor holds the tick until it is done
-            track(done)
+        self.embodiment.queries.track(done)  # work off the tick: a lockstep executor holds the tick till done
 
         def work():
             try:
