@@ -36,12 +36,13 @@ AWAY_Y_M = -0.45
 TIMEOUT_S = 200.0
 
 
-def _cell_with(keep: str | None) -> InProcessCell:
-    """The empty_box cell with every object but ``keep`` moved out of the box onto the table."""
+def _cell_with(*keep: str) -> InProcessCell:
+    """The empty_box cell with every object but those of the kinds ``keep`` moved out of the box onto the
+    table."""
     cell = InProcessCell("empty_box", seed=SEED)
     m, d = cell.world.model, cell.world.data
     for i, ob in enumerate(cell.world.truth().objects):
-        if keep is not None and keep in ob.name:
+        if any(kind in ob.name for kind in keep):
             continue
         adr = m.jnt_qposadr[m.body_jntadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, ob.name)]]
         d.qpos[adr:adr + 3] = [0.3 + 0.1 * i, AWAY_Y_M, 0.8]
@@ -58,12 +59,12 @@ def _parts_xy(cell: InProcessCell, kind: str) -> np.ndarray:
     return np.array([d.geom_xpos[g][:2] for g in range(m.ngeom) if m.geom_bodyid[g] == body])
 
 
-def _explore(cell: InProcessCell) -> tuple:
+def _explore(cell: InProcessCell, **extra) -> tuple:
     inputs = box_inputs(SEED, cell.tick_of(SIDE).arm.ee_pose[3:])
     box = load_scenario("empty_box", SEED).box
     floor = box.pose[2] + box.wall
     values = {"strategy": "exploration", "bounds_min": inputs["box_min"], "bounds_max": inputs["box_max"],
-              "top_m": inputs["over_z"], "floor_z_m": floor}
+              "top_m": inputs["over_z"], "floor_z_m": floor, **extra}
     prim = ApproachVector(make_params(ApproachVectorParams, values), CommonParams(timeout_s=TIMEOUT_S),
                           cell.embodiment(SIDE))
     return cell.run(SIDE, prim).outcome, inputs, prim
@@ -89,9 +90,53 @@ def test_exploration_touches_an_object_and_approaches_over_it(kind):
     assert out.outputs["explored_m"] > 0.0 and out.outputs["strategy"] == "exploration"
 
 
+def _nearest_kind(cell: InProcessCell, kinds, approach, prim) -> tuple[str, float]:
+    """The kind of ``kinds`` with a part nearest the ``approach`` pose's xy, and that distance (m): as in
+    the test above, a part by a wall counts where the open hand fits nearest it."""
+    inputs = box_inputs(SEED, cell.tick_of(SIDE).arm.ee_pose[3:])
+    lo, hi = hand_region(inputs["box_min"], inputs["box_max"], down_rotation(yaw_of(approach[3:])),
+                         prim.margin)
+    gaps = {k: float(np.min(np.linalg.norm(np.clip(_parts_xy(cell, k), lo, hi) - np.asarray(approach[:2]),
+                                           axis=1))) for k in kinds}
+    kind = min(gaps, key=gaps.get)
+    return kind, gaps[kind]
+
+
+@pytest.mark.slow
+def test_exploration_passes_by_where_a_grasp_failed():
+    """The sweep that feels an object where the last grasp failed goes on past it to another one (over the
+    bus a still sponge was felt and missed 30 looks running while three objects stayed in the box, Dec. 24);
+    the next test: with no other, it comes back to it."""
+    kinds = ("tennis_ball", "toy_hammer")
+    cell = _cell_with(*kinds)
+    first, _, prim = _explore(cell)
+    assert first.event == "found", first.message
+    a = tuple(first.outputs["approach"][:3])
+    kind_a, gap = _nearest_kind(cell, kinds, first.outputs["approach"], prim)
+    assert gap < APPROACH_TOL_M
+    second, _, prim = _explore(cell, avoid_position=a)
+    assert second.event == "found", second.message
+    b = tuple(second.outputs["approach"][:3])
+    kind_b, gap = _nearest_kind(cell, kinds, second.outputs["approach"], prim)
+    assert kind_b != kind_a and gap < APPROACH_TOL_M, (kind_a, a, kind_b, b)
+    assert prim.measurements["passed"] >= 1.0
+    assert [tuple(q) for q in second.outputs["avoided"]] == [a]
+
+
+@pytest.mark.slow
+def test_exploration_takes_a_failed_place_last_when_it_feels_no_other():
+    cell = _cell_with("tennis_ball")
+    first, _, _ = _explore(cell)
+    assert first.event == "found", first.message
+    again, _, prim = _explore(cell, avoid_position=tuple(first.outputs["approach"][:3]))
+    assert again.event == "found" and "taken last" in again.message, again.message
+    assert prim.measurements["passed"] >= 1.0
+    np.testing.assert_allclose(again.outputs["approach"], first.outputs["approach"], atol=0.01)
+
+
 @pytest.mark.slow
 def test_exploration_of_an_empty_box_sweeps_all_of_it_then_none_left():
-    cell = _cell_with(None)
+    cell = _cell_with()
     out, inputs, _ = _explore(cell)
     assert out.event == "none_left", out.message
     # rows across the box's inside shrunk by the fingertips' reach: their length and the steps between them

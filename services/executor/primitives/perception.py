@@ -132,6 +132,20 @@ AVOID_RADIUS_M = 0.04
 #: the last one only, two objects that both fail took turns (in process, seed 925757154, Dec. 2026).
 AVOID_MEMORY = 3
 
+
+def avoided_places(earlier, position, radius_m: float) -> list[tuple[float, ...]]:
+    """The places a look takes last: ``earlier`` (the last look's ``avoided``) then ``position`` (where the
+    last grasp failed; None: none), the :data:`AVOID_MEMORY` latest, a place within half ``radius_m`` (x, y)
+    of a later one dropped; each (3,) m, base frame."""
+    places = list(earlier)  # tuples of floats, made so by make_params
+    if position is not None:
+        places.append(position)
+    kept: list[tuple[float, ...]] = []
+    for q in reversed(places):
+        if all(math.dist(q[:2], k[:2]) >= radius_m / 2 for k in kept):
+            kept.append(q)
+    return kept[:AVOID_MEMORY][::-1]
+
 #: A footprint's corner points sampled per side, to test it against another's (m-scale shapes; 3: the
 #: corners and the middle of each side).
 RECT_SAMPLES = 3
@@ -563,17 +577,9 @@ class DetectObjects(_Asking):
         return chosen, grasp
 
     def avoided(self) -> list[tuple[float, ...]]:
-        """The places taken last: ``avoid_earlier`` then ``avoid_position``, the :data:`AVOID_MEMORY` latest,
-        a place within half ``avoid_radius_m`` of a later one dropped (the ``avoided`` output)."""
+        """The places taken last (the ``avoided`` output): see :func:`avoided_places`."""
         p = self.params
-        places = list(p.avoid_earlier)  # tuples of floats, made so by make_params
-        if p.avoid_position is not None:
-            places.append(p.avoid_position)
-        kept: list[tuple[float, ...]] = []
-        for q in reversed(places):
-            if all(math.dist(q[:2], k[:2]) >= p.avoid_radius_m / 2 for k in kept):
-                kept.append(q)
-        return kept[:AVOID_MEMORY][::-1]
+        return avoided_places(p.avoid_earlier, p.avoid_position, p.avoid_radius_m)
 
     def _avoided_last(self, objects: list[ObjectCluster], order: np.ndarray) -> list[int]:
         """``order`` (indices into ``objects``) with those near a place of :meth:`avoided` (any of their

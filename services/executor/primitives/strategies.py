@@ -15,8 +15,10 @@
   ``sweep_height_m`` and sweeps the box in rows along base x, ``row_spacing_m`` apart, until the wrist or
   a fingertip feels a contact: an object, approached from the top over the contact point (a little past
   it, ``lead_m``: the touching fingertip is at the object's near side; no nearer the region's sides than the
-  sweep).  The hand then rises back over the box.  ``none_left`` after the whole trajectory without a
-  contact.
+  sweep).  The hand then rises back over the box.  An object felt within ``avoid_radius_m`` of where the
+  last grasps failed (``avoid_position``, ``avoid_earlier``, as vision's) is passed by -- the hand backs off
+  and sweeps the next row -- and taken only when the sweep feels no other.  ``none_left`` after the whole
+  trajectory without a contact.
 
 ``error`` adds the chapter's perturbation to the approach (seeded, recorded in the outputs):
 ``sec_3_4_1``: U(0, 5) cm on each axis and U(0, 15) deg about each axis; ``sec_3_4_2``: U(0, 1.5) cm on
@@ -62,6 +64,7 @@ from services.executor.primitives.perception import (
     DetectObjectsParams,
     _bounds_doc,
     _pose,
+    avoided_places,
     check_bounds,
     kind_default,
 )
@@ -132,12 +135,13 @@ class ApproachVectorParams:
                               doc="vision: a push not clear at push_m, tried this long (detect_objects')")
     avoid_position: tuple[float, ...] | None = param(
         None, unit="m", length=3, lo=-5.0, hi=5.0,
-        doc="vision: an object this near (avoid_radius_m) is taken last: where the last grasp failed "
-            "(detect_objects')")
+        doc="vision, exploration: an object this near (avoid_radius_m) is taken last: where the last grasp "
+            "failed (detect_objects')")
     avoid_earlier: tuple[tuple[float, ...], ...] = param(
         (), unit="m", lo=-5.0, hi=5.0, item_length=3,
-        doc="vision: more places (3,) taken last: the last look's `avoided` (detect_objects')")
-    avoid_radius_m: float = param(AVOID_RADIUS_M, unit="m", lo=0.0, hi=0.5, doc="vision: see avoid_position")
+        doc="vision, exploration: more places (3,) taken last: the last look's `avoided`")
+    avoid_radius_m: float = param(AVOID_RADIUS_M, unit="m", lo=0.0, hi=0.5,
+                                  doc="vision, exploration: see avoid_position")
 
     def validate(self) -> None:
         check_bounds(self.bounds_min, self.bounds_max)
@@ -159,7 +163,8 @@ class ApproachVector(Primitive):
     caught on a wall, inward and up),
     ``strategy``, ``seed`` (the one drawn with), ``error_m`` (3,), ``error_rad`` (3,), ``preshape`` (the
     grasp's PREGRASP_TYPE for the approach: ``default``, or vision's ``pinch``); vision adds
-    detect_objects' ``centroid``, ``extent``, ``count``; exploration ``contact_point`` and ``explored_m``),
+    detect_objects' ``centroid``, ``extent``, ``count``; exploration ``contact_point``, ``explored_m`` and
+    ``avoided``),
     ``none_left`` (vision: no cluster; exploration: a whole trajectory without a contact), ``failure``
     (perception did not answer, or said why not; exploration found no floor), and vision's ``cornered``
     with ``push_cornered`` (``found``'s outputs and detect_objects' ``push_approach``, ``push_above``,
@@ -326,6 +331,10 @@ class _Exploration:
         self.explored = 0.0
         self.found: tuple[np.ndarray, str] | None = None
         self.resume: str | None = None  # the leg a floor contact interrupted, to go on with after the lift
+        # where the last grasps failed: an object felt there is taken only if the sweep finds no other
+        self.avoided = avoided_places(p.avoid_earlier, p.avoid_position, p.avoid_radius_m)
+        self.fallback: tuple[np.ndarray, str] | None = None
+        self.passed = 0  # contacts passed by near an avoided place
         start = np.array([self.lo[0], self.rows[0], self.top_hand_z])
         descent = self.top_hand_z - (self.floor + self.tip) + 2 * p.object_height_m
         self._begin("descend", tick, (0.0, 0.0, -1.0), descent, approach=_pose(start, self.rot))
@@ -375,14 +384,19 @@ class _Exploration:
                 return Outcome(BaseEvent.FAILURE.value, (
                     f"approach_vector: exploration: no contact down to {over_floor * 1e3:.0f} mm over the "
                     f"floor at z {self.floor} m: is floor_z_m right?"))
-            if over_floor > p.object_height_m:
+            if over_floor > p.object_height_m and not self._pass_by(tick, here, result, "descending"):
                 return self._object(tick, here, result,
                                     f"descending, {over_floor * 1e3:.0f} mm over the floor")
             return self._lift(tick, p.sweep_height_m - over_floor, resume=None)
         if contact and self.leg in ("sweep", "step"):
             if over_floor > p.object_height_m:
+                if self._pass_by(tick, here, result, f"{self.leg} of row {self.row}"):
+                    self._begin("back", tick, -np.asarray(self.child.direction), BACK_OFF_M, guarded=False)
+                    return STOP
                 return self._object(tick, here, result, f"{self.leg} of row {self.row}")
             return self._lift(tick, p.sweep_height_m - over_floor, resume=self.leg)
+        if self.leg == "back":  # off an object passed by: on with the next row
+            return self._advance(tick, after="sweep")
         if self.leg == "lift" and self.resume is not None:
             return self._continue(tick, self.resume)
         return self._advance(tick)
@@ -424,9 +438,9 @@ class _Exploration:
     def _sweep(self, tick: Tick, here: np.ndarray) -> None:
         self._begin("sweep", tick, (self.sweep_dir, 0.0, 0.0), (self._target_x() - here[0]) * self.sweep_dir)
 
-    def _object(self, tick: Tick, here: np.ndarray, result: Outcome, where: str) -> Commands:
-        """Retreat, then ``found`` over the contact: a pad's centroid, or for the wrist (the outside of a
-        finger, which has no taxels) the contact's line of action from the tared wrench, across the move,
+    def _object_point(self, tick: Tick, here: np.ndarray, result: Outcome) -> np.ndarray:
+        """(3,) m, base frame: where the object felt is -- a pad's centroid, or for the wrist (the outside of
+        a finger, which has no taxels) the contact's line of action from the tared wrench, across the move,
         and along a sweep the fingertips' reach ahead of the hand."""
         point = np.array(result.outputs.get("contact_point", here), dtype=float)
         tactile = str(result.outputs.get("sensor", "")).startswith("tactile")
@@ -438,6 +452,25 @@ class _Exploration:
                 reach = np.abs(self.rot.T @ d)[:2] @ np.array(self.owner.margin) - SWEEP_CLEARANCE_M
                 point = point + d * reach
             point = point + d * self.p.lead_m
+        return point
+
+    def _pass_by(self, tick: Tick, here: np.ndarray, result: Outcome, where: str) -> bool:
+        """An object felt within ``avoid_radius_m`` (x, y) of where a last grasp failed: kept for the end of
+        the sweep (a still world fails the same grasp the same way: over the bus, one sponge was felt and
+        missed 30 looks running, Dec. 24) and passed by; True then."""
+        point = self._object_point(tick, here, result)
+        if not any(math.dist(point[:2], q[:2]) < self.p.avoid_radius_m for q in self.avoided):
+            return False
+        self.passed += 1
+        self.owner.measurements["passed"] = float(self.passed)
+        if self.fallback is None:
+            self.fallback = (point, f"{result.outputs.get('sensor', '?')} contact {where}, "
+                                    "taken last (a grasp failed there)")
+        return True
+
+    def _object(self, tick: Tick, here: np.ndarray, result: Outcome, where: str) -> Commands:
+        """Retreat, then ``found`` over the object felt (:meth:`_object_point`)."""
+        point = self._object_point(tick, here, result)
         self.found = (point, f"{result.outputs.get('sensor', '?')} contact {where}")
         return self._retreat(tick)
 
@@ -449,6 +482,8 @@ class _Exploration:
     def _result(self, tick: Tick) -> Outcome:
         self.owner.measurements["explored_m"] = self.explored
         if self.found is None:
+            self.found = self.fallback
+        if self.found is None:
             return Outcome("none_left", f"exploration: {len(self.rows)} rows swept "
                            f"({self.explored:.2f} m), no contact over the floor",
                            measurements={**self.owner.measurements, "count": 0.0},
@@ -458,7 +493,8 @@ class _Exploration:
         xy = np.clip(point[:2], self.lo, self.hi)
         top = np.array([xy[0], xy[1], self.owner.top_z()])
         return self.owner._found(self.owner._hand_over(top, self.rot), self.rot, what,
-                                 contact_point=tuple(point.tolist()), explored_m=self.explored)
+                                 contact_point=tuple(point.tolist()), explored_m=self.explored,
+                                 avoided=self.avoided)
 
 
 #: Yaws a random approach draws at most, looking for one at which the open hand fits in the region (the last
@@ -498,7 +534,9 @@ def hand_region(bounds_min, bounds_max, rot: np.ndarray, margin) -> tuple[np.nda
     return np.where(lo <= hi, lo, mid), np.where(lo <= hi, hi, mid)
 
 
-LEGS = ("descend", "lift", "sweep", "step", "retreat")
+LEGS = ("descend", "lift", "sweep", "step", "back", "retreat")
+#: How far the hand backs off an object the sweep passes by (m), before it steps to the next row.
+BACK_OFF_M = 0.02
 #: A lever longer than this (m) is not a fingertip contact (a wrench too small to place): not used.
 MAX_LEVER_M = 0.15
 
