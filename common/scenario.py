@@ -842,9 +842,14 @@ def add_objects(spec: mujoco.MjSpec, scenario: Scenario) -> None:
         _hold(spec, inst)
 
 
-#: Time constant (s) and damping ratio of a held object's weld: MuJoCo's default softness, compliant
-#: like the hand that holds the bottle in Sec. 3.4.2 (a stiff weld makes the fingers slip more on the cap).
-HOLD_SOLREF = (0.02, 1.0)
+#: Time constant (s) and damping ratio, and impedance, of a held object's weld: as stiff as the caps' welds.
+#: With MuJoCo's default impedance (0.9-0.95) the weld alone held bottle 6 at 140 N/m (even at 0.005 s),
+#: so the table's friction held it wherever a push had left it (0.02 s): 1.3 mm after 20 N, 3.4 mm more
+#: after 40 N, and over the bus the twists of the unscrew without its reactive adaptation dragged bottles
+#: 10-31 mm, the cap out from between fingers that came back to the same pose (Dec. 24).  This one: 0.4 mm
+#: under 5 N, 2.4 mm under 40 N, and back to 0.
+HOLD_SOLREF = (0.004, 1.0)
+HOLD_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 
 
 def _hold(spec: mujoco.MjSpec, inst: str) -> None:
@@ -855,6 +860,7 @@ def _hold(spec: mujoco.MjSpec, inst: str) -> None:
     weld.name1, weld.name2 = OBJECT_PREFIX + inst, "world"
     weld.name = f"{inst}/held"
     weld.solref = HOLD_SOLREF
+    weld.solimp = HOLD_SOLIMP
     # anchor at the body's origin, relative pose from the reference configuration (zero quaternion),
     # torque scale 1: a new equality's data is a joint polynomial's default (0 1 0 ...), which as a
     # weld's anchor would hold the body about a point 1 m away

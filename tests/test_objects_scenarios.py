@@ -329,6 +329,29 @@ def test_a_held_object_stays_where_it_stands_a_free_one_is_pushed(name, held):
     assert (moved < HELD_TOL_M) if held else (moved > FREE_MIN_M), f"{name}: moved {moved:.4f} m"
 
 
+HELD_BACK_TOL_M = 5e-4  # a held bottle is back this near where it stood, a second after a push ends
+PUSHES_N = (20.0, 40.0, 20.0)  # an unscrew's dragging twists (its fingers pinch at 5 N each, the arm pulls)
+
+
+def test_a_held_object_comes_back_after_each_push():
+    """The fixture is elastic: pushes do not add up (the default weld against the table's friction left 1.3
+    and then 3.4 mm more, and over the bus an unscrew's twists dragged bottles 10-31 mm, Dec. 24)."""
+    scenario = load_scenario("held_bottle_6", 12345)
+    model, data, caps = _cell(scenario)
+    _step(model, data, caps, 1.0)
+    body = _body(model, "obj_bottle_6")
+    home = data.xpos[body].copy()
+    for force in PUSHES_N:
+        def push(d, f=force):
+            d.xfrc_applied[body] = (f, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+        _step(model, data, caps, 1.0, push)
+        data.xfrc_applied[body] = 0.0
+        _step(model, data, caps, 1.0)
+        back = float(np.linalg.norm(data.xpos[body] - home))
+        assert back < HELD_BACK_TOL_M, f"{back * 1e3:.2f} mm off after a {force} N push"
+
+
 def test_held_names_an_object_of_the_scenario():
     scenario = load_scenario("bottle_2", 0)
     bad = Scenario(name="x", seed=0, placements=scenario.placements, held=("no_such",))
