@@ -245,11 +245,11 @@ def _criterion(experiment: str) -> str:
                 f"{protocol.CAP_PLACE_TOL_M * 100:.0f} cm of where the hand carried it and "
                 f"{protocol.CAP_AWAY_M * 100:.0f} cm at least from the bottle.  *Time*: the unscrew "
                 "primitive's execution (sim s); *moves*: its twists.  The bottle stands on the table's left "
-                "half held by a fixture (the scenario `held_bottle_<k>`, a compliant weld) in place of the "
-                "chapter's left hand; perception finds the bottle (`detect_objects`) and its cap "
-                "(`detect_cap`, the top part of the cluster); the right arm comes over the cap, unscrews it, "
-                "carries it over the table's right half, places and releases it.  The noise condition adds "
-                "`detect_cap`'s `sec_3_4_2` noise to the cap's approach: U(-1.5, 1.5) cm on each axis.")
+                "half held by a fixture (the scenario `held_bottle_<k>`, a stiff weld: 0.4 mm under 5 N) in "
+                "place of the chapter's left hand; perception finds the bottle (`detect_objects`) and its "
+                "cap (`detect_cap`, the top part of the cluster); the right arm comes over the cap, unscrews "
+                "it, carries it over the table's right half, places and releases it.  The noise condition "
+                "adds `detect_cap`'s `sec_3_4_2` noise to the cap's approach: U(-1.5, 1.5) cm on each axis.")
     return (f"Success (\"stable\", Sec. 3.4.1: the object, when lifted, does not move in the hand) is "
             f"measured from the sim's ground truth: after the grasp the hand rises "
             f"{protocol.LIFT_M * 100:.0f} cm and holds still {protocol.HOLD_S:g} s; the grasp is stable when "
