@@ -233,6 +233,33 @@ def test_contact_just_short_of_the_initial_pose_starts_the_pinch_from_there():
     assert prim._measure(tick)["approach_short_m"] == pytest.approx(short_m)
 
 
+def _touching(tick, centroids: dict):
+    """``tick`` with the named fingers touching at ``centroids`` (hand frame, m), the others free."""
+    fingers = tuple(dataclasses.replace(f, in_contact=f.name in centroids, force_n=5.0 if f.name in centroids
+                                        else 0.0, centroid=centroids.get(f.name, (0.0, 0.0, 0.0)))
+                    for f in tick.hand.fingers)
+    return dataclasses.replace(tick, hand=dataclasses.replace(tick.hand, fingers=fingers))
+
+
+def test_the_recentring_records_pinches_at_one_height_only():
+    """A finger that lost the cap curls on to the palm and reads a contact there; its midpoint with the
+    other's contact on the cap (3 cm off it, over the bus) is not recorded, nor one on the bottle's
+    shoulder, 10 mm lower than the other."""
+    from services.executor.primitives.unscrew import PAD_LEVEL_TOL_M
+    cell = InProcessCell("empty")
+    tick = cell.tick_of("right")
+    prim = UnscrewBarrett(UnscrewParams(), CommonParams(), cell.embodiment("right"))
+    prim.initialise(tick)
+    prim._record_contact(_touching(tick, {"f1": (0.0, 0.019, 0.125), "f2": (0.0, -0.022, 0.127)}))
+    assert len(prim._contacts) == 1
+    pos, rot = np.array(tick.arm.ee_pose[:3]), quat_to_rot(tick.arm.ee_pose[3:])
+    np.testing.assert_allclose(prim._contacts[0], pos + rot @ np.array([0.0, -0.0015, 0.126]), atol=1e-12)
+    prim._record_contact(_touching(tick, {"f1": (0.0, -0.044, 0.017), "f2": (0.0, -0.022, 0.127)}))
+    prim._record_contact(_touching(tick, {"f1": (0.0, 0.019, 0.125),
+                                          "f2": (0.0, -0.03, 0.125 + PAD_LEVEL_TOL_M + 0.004)}))
+    assert len(prim._contacts) == 1
+
+
 @pytest.mark.parametrize("side", ["right", "left"])
 def test_pinching_nothing_is_cap_lost_on_both_hands(side):
     """No cap between the fingers: they close on each other, closer than FINGER_MIN_DISTANCE."""

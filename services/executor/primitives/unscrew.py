@@ -106,6 +106,13 @@ FINGERS_CENTRE = {
 }
 
 
+#: The grasping fingers' contact centroids lie within this of each other along hand z for their midpoint to be
+#: recorded (m): pinching the cap they touch it at one height (1-4 mm apart); a finger that lost the cap
+#: curls on to the palm and reads a contact there (bottle 2 under the noise: 17 mm in front of the palm, the
+#: other 127 mm, a midpoint 3 cm off the cap that the re-centring then moved the hand to, Dec. 24), and one on
+#: the bottle's shoulder is 10 mm lower.
+PAD_LEVEL_TOL_M = 0.006
+
 #: Wrist force (N, tared) that counts as contact on the way to the initial pose.  Free approaches read 4.5 to
 #: 4.9 N (the hand's inertia when the servo starts); bottle 4's open fingertips met its jar's shoulder and the
 #: wrist read 0.6, 12 and 47 N in three ticks (8 ms, Dec. 23), then 382 N for the primitive's 240 s.
@@ -309,11 +316,15 @@ class _Unscrew(Primitive):
         return {"blocked_fingers": float(sum(f.blocked for f in self._grasping(hand)))}
 
     def _record_contact(self, tick: Tick) -> None:
-        """The grasping fingers' contact midpoint in the base frame, for the reactive re-centring."""
+        """The grasping fingers' contact midpoint in the base frame, for the reactive re-centring: when they
+        touch apart (not each other) and at one height (not the palm nor the bottle: PAD_LEVEL_TOL_M)."""
         d = self._finger_distance(tick.hand)
         if d is None or d < self.params.finger_min_distance_m:
             return
-        mid = np.mean([np.asarray(f.centroid) for f in self._grasping(tick.hand)], axis=0)
+        pads = np.array([f.centroid for f in self._grasping(tick.hand)], dtype=float)
+        if float(np.ptp(pads[:, 2])) > PAD_LEVEL_TOL_M:
+            return
+        mid = pads.mean(axis=0)
         pos, rot = np.asarray(tick.arm.ee_pose[:3]), quat_to_rot(tick.arm.ee_pose[3:])
         self._contacts.append(pos + rot @ mid)
 
