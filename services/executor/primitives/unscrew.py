@@ -16,8 +16,7 @@ initial pose is where they met it, backed off 2 mm.  Each cycle:
   fingers, parallel to hand z (the twist centre of Fig. 3.13), the fingers still in ``force`` mode so
   that they keep closing when the contact is lost; it ends early on UNSCREW_TORQUE_LIMIT (wrist
   torque about hand z) or when the fingers are closer than FINGER_MIN_DISTANCE (closed on nothing);
-* ``pull``: the fingers hold their squeeze (the hand driver's ``stop``: a finger in contact keeps its
-  reference) and the hand backs off along the cap axis; PULL_FORCE_LIMIT (the cap is still screwed on) or
+* ``pull``: the hand backs off along the cap axis; PULL_FORCE_LIMIT (the cap is still screwed on) or
   FINGER_MIN_DISTANCE (cap lost) -> ``release`` (open to the pre-pinch aperture), ``return`` to the
   initial pose and pinch again; pulled further than CAP_REMOVED_DISTANCE with the cap still between
   the fingers -> success.
@@ -473,9 +472,7 @@ class _Unscrew(Primitive):
             self.pull_rot = quat_to_rot(tick.arm.ee_pose[3:])
             self._wrench = None
             self._enter("pull", tick)
-            # the fingers hold their squeeze from here: two force loops on a freed cap pinched at different
-            # heights tug it between them until it tips out of the pads (bottle 1, Dec. 23)
-            return Commands(twist=(0.0,) * 6, hand=_hand_cmd("stop"))
+            return STOP
         pos, rot = self._twist_target(angle)
         w_ff = self.twist_axis * speed
         v_ff = np.cross(w_ff, np.asarray(tick.arm.ee_pose[:3]) - self.pivot)
