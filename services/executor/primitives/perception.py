@@ -146,6 +146,7 @@ def avoided_places(earlier, position, radius_m: float) -> list[tuple[float, ...]
             kept.append(q)
     return kept[:AVOID_MEMORY][::-1]
 
+
 #: A footprint's corner points sampled per side, to test it against another's (m-scale shapes; 3: the
 #: corners and the middle of each side).
 RECT_SAMPLES = 3

@@ -384,16 +384,19 @@ class _Exploration:
                 return Outcome(BaseEvent.FAILURE.value, (
                     f"approach_vector: exploration: no contact down to {over_floor * 1e3:.0f} mm over the "
                     f"floor at z {self.floor} m: is floor_z_m right?"))
-            if over_floor > p.object_height_m and not self._pass_by(tick, here, result, "descending"):
-                return self._object(tick, here, result,
-                                    f"descending, {over_floor * 1e3:.0f} mm over the floor")
+            if over_floor > p.object_height_m:
+                point = self._object_point(tick, here, result)
+                if not self._pass_by(point, result, "descending"):
+                    return self._object(tick, point, result,
+                                        f"descending, {over_floor * 1e3:.0f} mm over the floor")
             return self._lift(tick, p.sweep_height_m - over_floor, resume=None)
         if contact and self.leg in ("sweep", "step"):
             if over_floor > p.object_height_m:
-                if self._pass_by(tick, here, result, f"{self.leg} of row {self.row}"):
+                point, where = self._object_point(tick, here, result), f"{self.leg} of row {self.row}"
+                if self._pass_by(point, result, where):
                     self._begin("back", tick, -np.asarray(self.child.direction), BACK_OFF_M, guarded=False)
                     return STOP
-                return self._object(tick, here, result, f"{self.leg} of row {self.row}")
+                return self._object(tick, point, result, where)
             return self._lift(tick, p.sweep_height_m - over_floor, resume=self.leg)
         if self.leg == "back":  # off an object passed by: on with the next row
             return self._advance(tick, after="sweep")
@@ -454,11 +457,10 @@ class _Exploration:
             point = point + d * self.p.lead_m
         return point
 
-    def _pass_by(self, tick: Tick, here: np.ndarray, result: Outcome, where: str) -> bool:
-        """An object felt within ``avoid_radius_m`` (x, y) of where a last grasp failed: kept for the end of
-        the sweep (a still world fails the same grasp the same way: over the bus, one sponge was felt and
-        missed 30 looks running, Dec. 24) and passed by; True then."""
-        point = self._object_point(tick, here, result)
+    def _pass_by(self, point: np.ndarray, result: Outcome, where: str) -> bool:
+        """An object felt at ``point`` (3,) within ``avoid_radius_m`` (x, y) of where a last grasp failed:
+        kept for the end of the sweep (a still world fails the same grasp the same way: over the bus, one
+        sponge was felt and missed 30 looks running, Dec. 24) and passed by; True then."""
         if not any(math.dist(point[:2], q[:2]) < self.p.avoid_radius_m for q in self.avoided):
             return False
         self.passed += 1
@@ -468,9 +470,8 @@ class _Exploration:
                                     "taken last (a grasp failed there)")
         return True
 
-    def _object(self, tick: Tick, here: np.ndarray, result: Outcome, where: str) -> Commands:
-        """Retreat, then ``found`` over the object felt (:meth:`_object_point`)."""
-        point = self._object_point(tick, here, result)
+    def _object(self, tick: Tick, point: np.ndarray, result: Outcome, where: str) -> Commands:
+        """Retreat, then ``found`` over the object felt at ``point`` (:meth:`_object_point`)."""
         self.found = (point, f"{result.outputs.get('sensor', '?')} contact {where}")
         return self._retreat(tick)
 
@@ -481,14 +482,13 @@ class _Exploration:
 
     def _result(self, tick: Tick) -> Outcome:
         self.owner.measurements["explored_m"] = self.explored
-        if self.found is None:
-            self.found = self.fallback
-        if self.found is None:
+        found = self.found if self.found is not None else self.fallback
+        if found is None:
             return Outcome("none_left", f"exploration: {len(self.rows)} rows swept "
                            f"({self.explored:.2f} m), no contact over the floor",
                            measurements={**self.owner.measurements, "count": 0.0},
                            outputs={"strategy": "exploration", "explored_m": self.explored, "count": 0})
-        point, what = self.found
+        point, what = found
         # over an object by a wall the point past the contact can be where the open fingers land on the wall
         xy = np.clip(point[:2], self.lo, self.hi)
         top = np.array([xy[0], xy[1], self.owner.top_z()])

@@ -367,7 +367,7 @@ class _Unscrew(Primitive):
         e_pos, e_rot = self._pose_error(tick)
         if force > APPROACH_FORCE_LIMIT_N:  # something is in the way: stop rather than press on
             if e_pos < CONTACT_ZONE_M:  # on the bottle, just short of the pose: start from here
-                self._stop_short(tick)
+                self._stop_short(tick, e_pos)
                 self._enter("open", tick)
                 return STOP
             return self._end(BaseEvent.FAILURE.value, f"unscrew: {force:.1f} N at the wrist on the way to "
@@ -379,10 +379,11 @@ class _Unscrew(Primitive):
             return STOP
         return self._servo(tick, self.home_pos, self.home_rot)
 
-    def _stop_short(self, tick: Tick) -> None:
-        """The pose where the approach met the bottle, backed off along hand z, becomes the initial pose."""
+    def _stop_short(self, tick: Tick, short_m: float) -> None:
+        """The pose where the approach met the bottle ``short_m`` (m) short of the initial pose, backed off
+        along hand z, becomes the initial pose."""
         here, rot = np.asarray(tick.arm.ee_pose[:3], dtype=float), quat_to_rot(tick.arm.ee_pose[3:])
-        self.approach_short_m = float(np.linalg.norm(self.home_pos - here))
+        self.approach_short_m = short_m
         self.home_pos = here - rot[:, 2] * CONTACT_BACKOFF_M
 
     def _phase_open(self, tick: Tick) -> Commands:
