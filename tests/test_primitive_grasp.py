@@ -16,8 +16,9 @@ import pytest
 from common.geometry import quat_to_rot, yaw_of
 from common.messages import HandCommand
 from services.executor.harness import InProcessCell
-from services.executor.primitive import Commands, CommonParams, ParamError, Tick, make_params
+from services.executor.primitive import Commands, CommonParams, Outcome, ParamError, Tick, make_params
 from services.executor.primitives.grasp import (
+    CLEAR_MARGIN_M,
     Grasp,
     GraspEvent,
     GraspParams,
@@ -319,3 +320,75 @@ def test_a_hand_away_from_the_approach_vector_fails_naming_the_gap():
         prim = cls(make_params(cls.Params), common, cell.embodiment("right"))
         run = cell.run("right", prim)
         assert run.outcome.event == "failure" and "0.100 m from the approach pose" in run.outcome.message
+
+
+def _at(t: Tick, k: int, up_m: float, wrench) -> Tick:
+    """Tick ``t`` ``k`` control periods (4 ms) later, the hand ``up_m`` higher and reading ``wrench`` (6,)."""
+    pose = (t.arm.ee_pose[0], t.arm.ee_pose[1], t.arm.ee_pose[2] + up_m, *t.arm.ee_pose[3:])
+    arm = dataclasses.replace(t.arm, wrench=tuple(wrench), ee_pose=pose)
+    return Tick(tick=t.tick + k, stamp_ns=t.stamp_ns + k * 4_000_000, hand=t.hand, arm=arm)
+
+
+def test_a_grasp_that_starts_pressing_backs_off_before_it_tares():
+    """A hand stopped on a contact (the move onto the approach met the object) reads it on the wrist; a tare
+    there would zero it.  The grasp backs off along -GRASP_DIRECTION (the hand points down: up) until the
+    contact is gone and CLEAR_MARGIN_M more, and only then tares and approaches; it checks the approach
+    vector's gap once, at the start, so the back-off does not fail it."""
+    cell = InProcessCell("empty")
+    t = cell.tick_of("right")
+    common = CommonParams(approach=tuple(t.arm.ee_pose))
+    prim = Grasp(make_params(GraspParams), common, cell.embodiment("right"))
+    pressing = (0.0, -4.0, -16.5, 0.2, -0.3, 0.0)  # N, N m: 17 N on a fingertip
+    first = prim.initialise(_at(t, 0, 0.0, pressing))
+    assert prim.phase == "clear" and not first.tare
+    assert prim.measurements["start_force_n"] == pytest.approx(17.0, abs=0.05)
+    k, up, cmd = 1, 0.0, None
+    while prim.phase == "clear" and k < 2000:
+        wrench = pressing if up < 0.004 else (0.0, 0.0, -0.3, 0.0, 0.0, 0.0)  # relieved 4 mm up
+        cmd = prim.update(_at(t, k, up, wrench))
+        if prim.phase == "clear":
+            assert not isinstance(cmd, Outcome) and not cmd.tare
+            # along -GRASP_DIRECTION (hand z), ramped up to CORRECTION_VELOCITY
+            assert cmd.twist_frame == "hand" and -0.005 - 1e-9 <= cmd.twist[2] < 0.0, cmd
+        k, up = k + 1, up + 0.0002
+    assert prim.phase == "approach" and cmd.tare, (prim.phase, cmd)
+    # relieved at 4 mm, then the margin: the hand starts its approach there, and its travel counts from there
+    assert prim.measurements["cleared_m"] == pytest.approx(0.004 + CLEAR_MARGIN_M, abs=5e-4)
+    assert prim.start_pos[2] == pytest.approx(t.arm.ee_pose[2] + prim.measurements["cleared_m"], abs=5e-4)
+    # a free start tares at once, with no back-off
+    free = Grasp(make_params(GraspParams), common, cell.embodiment("right"))
+    assert free.initialise(_at(t, 0, 0.0, (0.0,) * 6)).tare and free.phase == "approach"
+    assert "start_force_n" not in free.measurements
+
+
+#: the guarded move onto the approach stops at this wrist force, N (the trials' transport's collision limit)
+COLLISION_N = 15.0
+
+
+@pytest.mark.slow
+def test_a_grasp_started_on_the_objects_top_off_axis_still_aligns_and_lifts_it():
+    """The grasp trials' failure under the error: the approach vector lay low, the move down onto it met the
+    cylinder's top with one fingertip 3 cm off its axis and stopped at 15 N, and the grasp started there.
+    It backs off, tares, comes down again and aligns on the contact it then reads."""
+    cell = InProcessCell("grasp_cylinder")
+    approach(cell, "grasp_cylinder", "right", OFFSET_M)
+    base = quat_to_rot(cell.tick_of("right").arm.ee_pose[3:])
+    cell.apply("right", Commands(tare=True))
+    force = 0.0
+    for _ in range(int(4.0 / cell.period_s)):  # straight down at 2 cm/s until the collision limit
+        force = float(np.linalg.norm(cell.tick_of("right").arm.wrench[:3]))
+        if force >= COLLISION_N:
+            break
+        cell.apply("right", Commands(twist=(*(0.02 * base[:, 2]), 0.0, 0.0, 0.0)))
+        cell.step()
+    cell.apply("right", Commands(twist=(0.0,) * 6))
+    cell.step()
+    assert force >= COLLISION_N, force
+    prim = Grasp(make_params(GraspParams), CommonParams(timeout_s=60.0), cell.embodiment("right"))
+    run = cell.run("right", prim)
+    measured = run.outcome.measurements
+    assert "clear" in run.phases and measured["start_force_n"] >= 2.0, measured
+    assert run.outcome.event == "success", run.outcome
+    assert run.outcome.outputs["corrections"]["alignment"] >= 1
+    rel, rose = lift_relative_motion(cell, "right")
+    assert rose > ROSE_MIN_M and rel < HELD_REL_TOL_M, (rel, rose)

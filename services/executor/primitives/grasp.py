@@ -22,7 +22,8 @@ tick); the hand stops at once on a contact and Eq. 3.1 is judged on the firmest 
 |T_y|/|F| is outside ``align_band_m`` (three fingertips on a table are centred); one
 alignment correction moves ``align_step_m`` sideways; commanded velocities are rate-limited
 (a velocity step reads as a force) and straight moves are closed on the measured hand
-position (the arm's velocity servo drifts sideways).
+position (the arm's velocity servo drifts sideways); the wrist sensor is tared at the start of the
+approach, so a grasp that starts pressing on something first backs off out of it (``clear``).
 """
 
 from __future__ import annotations
@@ -314,6 +315,12 @@ TOUCH_SETTLE_S = 0.06
 ALIGN_MAX_S = 4.0
 #: the finger-lost shift has arrived within this, m
 SHIFT_TOL_M = 1e-3
+#: a grasp that starts pressing on something backs off along -GRASP_DIRECTION until the wrist and the pads
+#: read under half FORCE_THRESHOLD, then this much farther, before the sensor is tared, m
+CLEAR_MARGIN_M = 0.005
+#: the back-off out of a starting contact ends after this much travel whatever it reads (a stiff contact lets
+#: go within millimetres; a sensor bias never does), m
+CLEAR_MAX_M = 0.03
 
 
 class _Judge:
@@ -371,6 +378,9 @@ class Grasp(Primitive):
         self.start_ns = 0
         self.phase_ns = 0
         self.start_pos: np.ndarray | None = None
+        self.start_checked = False
+        self.cleared = False  # the back-off out of a starting contact has run (it runs once at most)
+        self.clear_free_at: float | None = None  # m backed off when the contact was gone
         self.travel = 0.0
         self.contact_pose = None
         self.any_contact = False
@@ -403,7 +413,7 @@ class Grasp(Primitive):
         if p.pregrasp_size is not None:
             cmd = Commands(hand=_hand_cmd("aperture", aperture=p.pregrasp_size))
             return self._enter(tick, "preshape", cmd)
-        return self._enter(tick, "approach", Commands(twist=STOP.twist, tare=True))
+        return self._start_approach(tick, np.asarray(tick.arm.wrench, dtype=float))
 
     def _preshape_name(self, tick: Tick) -> str:
         """PREGRASP_TYPE as the hand driver's preshape name (``default``: the hand kind's own)."""
@@ -425,8 +435,9 @@ class Grasp(Primitive):
         return (tick.stamp_ns - self.phase_ns) * 1e-9
 
     def update(self, tick: Tick) -> Commands | Outcome:
-        bad = _check_tick(tick) or (_off_approach(self.common, tick) if self.travel == 0.0 and
-                                    not self.any_contact and self.phase in ("approach", "preshape") else None)
+        # the start's gap to the approach vector, checked on the first tick (before the hand moves)
+        bad = _check_tick(tick) or (None if self.start_checked else _off_approach(self.common, tick))
+        self.start_checked = True
         if bad is not None:
             return Outcome(BaseEvent.FAILURE.value, message=f"grasp: {bad}", outputs=self._outputs(tick))
         w = np.asarray(tick.arm.wrench, dtype=float)
@@ -442,10 +453,45 @@ class Grasp(Primitive):
         # a preshape that turns the spread opens the fingers first: the opening alone has not arrived
         arrived = (target is None or abs(tick.hand.aperture - target) < 0.03) and spread_arrived(tick.hand)
         if (arrived and self._in_phase_s(tick) > 0.3) or self._in_phase_s(tick) > 3.0:
-            self.start_pos = np.array(tick.arm.ee_pose[:3])
-            self.origin = self.start_pos.copy()
-            return self._enter(tick, "approach", Commands(twist=STOP.twist, tare=True))
+            return self._start_approach(tick, w)
         return STOP
+
+    def _start_approach(self, tick: Tick, w: np.ndarray) -> Commands:
+        """The approach from here, the wrist sensor tared first -- unless the hand already presses on
+        something (the move onto the approach stopped on a contact): a sensor tared under load reads the
+        contact as zero, and its release as a pull, so Eq. 3.1 would never see where the contact is (the
+        grasp trials: 21 robust grasps of 100 under the error started pressing at 15-17 N, and none held,
+        Dec. 2026).  Then the hand backs off out of it first (``clear``)."""
+        self.start_pos = np.array(tick.arm.ee_pose[:3])
+        self.origin = self.start_pos.copy()
+        if not self.cleared and self._contact(tick, w):
+            self.cleared = True
+            self.measurements["start_force_n"] = float(np.linalg.norm(w[:3]))
+            self.clear_free_at = None
+            return self._enter(tick, "clear", STOP)
+        return self._enter(tick, "approach", Commands(twist=STOP.twist, tare=True))
+
+    def _pressing(self, tick: Tick, w: np.ndarray, fraction: float) -> bool:
+        """Whether the wrist |F| or a pad's force reaches ``fraction`` x FORCE_THRESHOLD."""
+        th = fraction * self.params.force_threshold_n
+        pads = tick.hand.fingers if tick.hand is not None else ()
+        return float(np.linalg.norm(w[:3])) >= th or any(f.force_n >= th for f in pads)
+
+    def _clear(self, tick: Tick, w: np.ndarray) -> Commands:
+        """Back off along -GRASP_DIRECTION at CORRECTION_VELOCITY out of the contact the grasp started in:
+        until the wrist and pads read under half FORCE_THRESHOLD, then :data:`CLEAR_MARGIN_M` farther (at
+        most :data:`CLEAR_MAX_M` in all); then the approach starts there, tared."""
+        back = float((self.start_pos - np.asarray(tick.arm.ee_pose[:3])) @ self._base_direction(tick))
+        self.measurements["cleared_m"] = back
+        if self._pressing(tick, w, 0.5):
+            self.clear_free_at = None
+        elif self.clear_free_at is None:
+            self.clear_free_at = back
+        free_enough = self.clear_free_at is not None and back >= self.clear_free_at + CLEAR_MARGIN_M
+        if free_enough or back >= CLEAR_MAX_M:
+            return self._start_approach(tick, w)
+        v = -self.params.correction_velocity_m_s * self.direction
+        return self.ramp(_keep_line(tick, self.origin, self.direction, v))
 
     def _contact(self, tick: Tick, w: np.ndarray) -> bool:
         """A contact: the wrist force, or a fingertip pad's, past FORCE_THRESHOLD.
@@ -453,8 +499,7 @@ class Grasp(Primitive):
         The pads' own ``in_contact`` (0.3 N) comes before the wrist torque is readable: deciding
         on it would end the alignment before Eq. 3.1 could see where the contact is.
         """
-        th = self.params.force_threshold_n
-        return float(np.linalg.norm(w[:3])) >= th or any(f.force_n >= th for f in tick.hand.fingers)
+        return self._pressing(tick, w, 1.0)
 
     def _approach(self, tick: Tick, w: np.ndarray) -> Commands | Outcome:
         p = self.params
