@@ -260,6 +260,59 @@ def test_the_recentring_records_pinches_at_one_height_only():
     assert len(prim._contacts) == 1
 
 
+def _pull_from(prim, tick) -> None:
+    """``prim`` in its pull from ``tick``'s pose, as the twist's end leaves it (squeeze held)."""
+    prim.pull_start, prim.pull_rot = np.array(tick.arm.ee_pose[:3]), quat_to_rot(tick.arm.ee_pose[3:])
+    prim._enter("pull", tick)
+    prim._pull_held, prim._pull_grace_ns = True, tick.stamp_ns
+
+
+def _later(tick, ms: int):
+    return dataclasses.replace(tick, stamp_ns=tick.stamp_ns + ms * 1_000_000)
+
+
+def test_the_pull_holds_the_squeeze_and_squeezes_again_when_a_pad_lets_go():
+    """The twist's end holds the fingers (the driver's stop: two force loops tugged a freed cap out of the
+    pads).  A pad that lets go in the pull (a cap still on, the pads slipping up it) makes the fingers squeeze
+    again, once; the cap is lost only when a pad stays off PULL_GRACE_S after that."""
+    from services.executor.primitives.unscrew import PULL_GRACE_S
+    cell = InProcessCell("empty")
+    tick = cell.tick_of("right")
+    prim = UnscrewBarrett(UnscrewParams(), CommonParams(), cell.embodiment("right"))
+    prim.initialise(tick)
+    pinched = {"f1": (0.0, 0.014, 0.125), "f2": (0.0, -0.014, 0.125)}
+    _pull_from(prim, tick)
+    held = prim.update(_touching(_later(tick, 8), pinched))
+    assert not isinstance(held, Outcome) and held.hand is None and prim._pull_held
+    one_off = _touching(_later(tick, 16), {"f1": pinched["f1"]})
+    again = prim.update(one_off)
+    assert not isinstance(again, Outcome) and again.hand.mode == "force"
+    assert again.hand.force_n == UnscrewParams().finger_grasping_force_n and not prim._pull_held
+    within = prim.update(_touching(_later(tick, 16 + int(PULL_GRACE_S * 1e3) - 8), {"f1": pinched["f1"]}))
+    assert not isinstance(within, Outcome) and within.hand is None and prim.phase == "pull"
+    lost = prim.update(_touching(_later(tick, 16 + int(PULL_GRACE_S * 1e3) + 8), {"f1": pinched["f1"]}))
+    assert prim.phase == "release" and prim.lost_in_row == 1, (prim.phase, lost)
+
+
+def test_a_pull_far_enough_is_success_only_with_the_cap_between_the_fingers():
+    """CAP_REMOVED_DISTANCE pulled with a pad off the cap (its re-squeeze's grace) is not yet success."""
+    cell = InProcessCell("empty")
+    tick = cell.tick_of("right")
+    p = UnscrewParams()
+    prim = UnscrewBarrett(p, CommonParams(), cell.embodiment("right"))
+    prim.initialise(tick)
+    _pull_from(prim, tick)
+    up = dataclasses.replace(tick.arm, ee_pose=(*(np.array(tick.arm.ee_pose[:3])
+                                                  - quat_to_rot(tick.arm.ee_pose[3:])[:, 2]
+                                                  * (p.cap_removed_distance_m + 0.001)),
+                                                *tick.arm.ee_pose[3:]))
+    far = dataclasses.replace(tick, arm=up)
+    out = prim.update(_touching(_later(far, 8), {"f1": (0.0, 0.014, 0.125)}))
+    assert not isinstance(out, Outcome) and prim.phase == "pull"
+    out = prim.update(_touching(_later(far, 16), {"f1": (0.0, 0.014, 0.125), "f2": (0.0, -0.014, 0.125)}))
+    assert isinstance(out, Outcome) and out.event == "success", out
+
+
 @pytest.mark.parametrize("side", ["right", "left"])
 def test_pinching_nothing_is_cap_lost_on_both_hands(side):
     """No cap between the fingers: they close on each other, closer than FINGER_MIN_DISTANCE."""

@@ -16,10 +16,12 @@ initial pose is where they met it, backed off 2 mm.  Each cycle:
   fingers, parallel to hand z (the twist centre of Fig. 3.13), the fingers still in ``force`` mode so
   that they keep closing when the contact is lost; it ends early on UNSCREW_TORQUE_LIMIT (wrist
   torque about hand z) or when the fingers are closer than FINGER_MIN_DISTANCE (closed on nothing);
-* ``pull``: the hand backs off along the cap axis; PULL_FORCE_LIMIT (the cap is still screwed on) or
-  FINGER_MIN_DISTANCE (cap lost) -> ``release`` (open to the pre-pinch aperture), ``return`` to the
-  initial pose and pinch again; pulled further than CAP_REMOVED_DISTANCE with the cap still between
-  the fingers -> success.
+* ``pull``: the fingers hold their squeeze (the hand driver's ``stop``: a finger in contact keeps its
+  reference) and the hand backs off along the cap axis; should a pad let go (a cap still on, the pads
+  slipping up it) the fingers squeeze again (``force``); PULL_FORCE_LIMIT (the cap is still screwed on) or
+  FINGER_MIN_DISTANCE, or a finger out of contact for PULL_GRACE_S (cap lost) -> ``release`` (open to the
+  pre-pinch aperture), ``return`` to the initial pose and pinch again; pulled further than
+  CAP_REMOVED_DISTANCE with the cap still between the fingers -> success.
 
 Reactive adaptation (Fig. 3.12): during pinch and twist the midpoint of the grasping fingers'
 contact centroids is recorded (base frame) and averaged; before returning, the initial pose is moved
@@ -89,6 +91,8 @@ TWIST_ACCEL_RAD_S2 = 6.0
 PULL_ACCEL_M_S2 = 0.3
 #: Time constant of the low-pass on the wrist torque and force judged against the limits, s.
 FILTER_TAU_S = 0.02
+#: A pull with a finger out of contact this long (s, from the pull's start or its re-squeeze) lost the cap.
+PULL_GRACE_S = 0.2
 #: Twist done when the measured angle is this close to TWIST_ANGLE, rad ...
 TWIST_TOL_RAD = math.radians(1.0)
 #: ... or this long after its profile ended (a joint limit or the cap holding the hand back), s.
@@ -244,6 +248,8 @@ class _Unscrew(Primitive):
         self._hold_since: int | None = None
         self._contacts: list[np.ndarray] = []
         self._wrench: np.ndarray | None = None
+        self._pull_held = False  # the pull holds the squeeze (the hand's stop) until a pad lets go
+        self._pull_grace_ns = 0
 
     # -------------------------------------------------------------- lifecycle
 
@@ -473,7 +479,10 @@ class _Unscrew(Primitive):
             self.pull_rot = quat_to_rot(tick.arm.ee_pose[3:])
             self._wrench = None
             self._enter("pull", tick)
-            return STOP
+            # the fingers hold their squeeze from here: two force loops on a freed cap pinched at different
+            # heights tug it between them until it tips out of the pads (bottle 1, Dec. 23)
+            self._pull_held, self._pull_grace_ns = True, tick.stamp_ns
+            return Commands(twist=(0.0,) * 6, hand=_hand_cmd("stop"))
         pos, rot = self._twist_target(angle)
         w_ff = self.twist_axis * speed
         v_ff = np.cross(w_ff, np.asarray(tick.arm.ee_pose[:3]) - self.pivot)
@@ -487,15 +496,25 @@ class _Unscrew(Primitive):
         self._measure(tick, pull_force_n=force, pull_m=travel)
         if force > p.pull_force_limit_n:
             return self._release(tick, "pull_force")
-        if self._closed_empty(tick.hand) or (self._finger_distance(tick.hand) is None
-                                             and self._in_phase_s(tick) > 0.2):
+        if self._closed_empty(tick.hand):
             return self._lost(tick)
-        if travel >= p.cap_removed_distance_m:
+        squeeze = None
+        if self._finger_distance(tick.hand) is None:
+            if self._pull_held:
+                # a held pad let go: the cap is still on and the pads slip up it (the bottle in the other
+                # hand rises with the pull).  Squeeze again, as the twist does, rather than call it lost
+                # (held throughout, the two-arm plan lost its cap 4 times in a row, Dec. 24)
+                self._pull_held, self._pull_grace_ns = False, tick.stamp_ns
+                squeeze = _hand_cmd("force", force_n=p.finger_grasping_force_n)
+            elif (tick.stamp_ns - self._pull_grace_ns) * 1e-9 > PULL_GRACE_S:
+                return self._lost(tick)
+        if travel >= p.cap_removed_distance_m and self._finger_distance(tick.hand) is not None:
             return self._end(BaseEvent.SUCCESS.value, f"cap removed: pulled {travel * 1e3:.1f} mm after "
                              f"{self.twist_moves} twists", tick, pull_m=travel, pull_force_n=force)
         dist, speed = _profile(1.0, p.pull_speed_m_s, PULL_ACCEL_M_S2, self._in_phase_s(tick))
-        return self._servo(tick, self.pull_start + back * dist, self.pull_rot, v_ff=back * speed,
-                           v_max=p.pull_speed_m_s)
+        cmd = self._servo(tick, self.pull_start + back * dist, self.pull_rot, v_ff=back * speed,
+                          v_max=p.pull_speed_m_s)
+        return cmd if squeeze is None else dataclasses.replace(cmd, hand=squeeze)
 
     def _lost(self, tick: Tick) -> Commands | Outcome:
         self.lost_in_row += 1
