@@ -204,6 +204,30 @@ def test_random_strategy_keeps_the_open_hand_inside_the_region():
     assert max(xs) - min(xs) > 0.03  # still spread over the room there is
 
 
+def test_random_strategy_draws_its_points_uniformly_over_where_the_hand_fits():
+    """The random approach's point is uniform over the region's points where the open hand fits at some
+    yaw, not only where it fits at every yaw: over the region of the box (27 x 19 cm), a point farther than
+    7 cm along base x from the middle fits only at yaws near 90 degrees; drawn uniformly, 14% of the points
+    lie there (a yaw first, then a point where the hand fits at it: 2.6%), and an object by the box's
+    x wall is under the open fingers 5 times as often."""
+    from services.executor.primitives.strategies import FINGER_REACH_M, SWEEP_CLEARANCE_M, ApproachVector
+
+    cell = InProcessCell("empty")
+    lo, hi = (0.365, -0.095, 0.76), (0.635, 0.095, 0.9)
+    reach = np.array(FINGER_REACH_M["barrett"]) + SWEEP_CLEARANCE_M
+    far, n = 0, 120
+    for seed in range(n):
+        o = run_in(cell, ApproachVector, {"strategy": "random", "bounds_min": lo, "bounds_max": hi,
+                                          "seed": seed}, ScriptedPort())[0].outcome.outputs
+        x = o["approach"][0] - 0.5
+        if abs(x) > 0.07:
+            far += 1
+            rot = quat_to_rot(o["approach"][3:])
+            assert abs(rot[:2, :2].T @ [1.0, 0.0])[1] > 0.9  # the hand's narrow side toward the wall
+        assert abs(x) <= hi[0] - 0.5 - min(reach) + 1e-9
+    assert far / n > 0.07, far
+
+
 def test_every_approach_vector_gives_the_way_up_to_over_the_regions_middle():
     """``over_centre``: over the region's middle at the height of ``above``, the approach's orientation (a
     plan's way out for a hand caught on a wall: inward and up, away from any of them)."""

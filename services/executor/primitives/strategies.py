@@ -2,10 +2,10 @@
 
 ``approach_vector`` is a perceptual primitive with a ``strategy``:
 
-* ``random``: a top approach at a random yaw over a uniformly random point of the known region (the box's
-  inside) where the open hand fits (``sweep_margin_m`` from the region's sides at that yaw: a fingertip
-  that came down on a wall's top hooked the wall and the run ended, Dec. 2026); it never runs out (a
-  supervisor outside the plan decides the box is empty);
+* ``random``: a top approach over a uniformly random point of the known region (the box's inside) among
+  those where the open hand fits at some yaw, at a random yaw at which it fits there (``sweep_margin_m``
+  from the region's sides: a fingertip that came down on a wall's top hooked the wall and the run ended,
+  Dec. 2026); it never runs out (a supervisor outside the plan decides the box is empty);
 * ``vision``: the top approach of a randomly chosen cluster perception finds in the region: the
   ``detect_objects`` primitive with a random ``pick`` (its approach leaves the open fingers room inside the
   region, its fingertips no lower than ``top_m``); ``none_left`` when there is none;
@@ -249,11 +249,21 @@ class ApproachVector(Primitive):
         return float(self.params.bounds_max[2] if self.params.top_m is None else self.params.top_m)
 
     def _random(self) -> Outcome:
-        for _ in range(YAW_DRAWS):  # a yaw at which the open hand fits (in a narrow region, not every one)
-            rot = down_rotation(float(self.rng.uniform(-math.pi / 2, math.pi / 2)))
-            if hand_fits(self.params.bounds_min, self.params.bounds_max, rot, self.margin):
-                break
-        lo, hi = hand_region(self.params.bounds_min, self.params.bounds_max, rot, self.margin)
+        """A uniformly random point first, then a yaw at which the open hand fits there.  (A yaw first and
+        then a point where the hand fits at it kept the draws near the middle: an object by a wall lay
+        under the open fingers in 1 draw of 110, against 1 of 22 so, for the 27 x 19 cm box.)"""
+        bmin, bmax = self.params.bounds_min, self.params.bounds_max
+        lo, hi = _shrunk(bmin, bmax, np.eye(3), (min(self.margin),) * 2)
+        for _ in range(POINT_DRAWS):  # the region's corners fit at no yaw
+            xy = self.rng.uniform(lo, hi) if (lo <= hi).all() else None
+            rots = [] if xy is None else [r for r in YAW_GRID if hand_fits_at(bmin, bmax, r, self.margin, xy)]
+            if rots:
+                rot = rots[int(self.rng.integers(len(rots)))]
+                return self._found(self._hand_over(np.array([*xy, self.top_z()]), rot), rot,
+                                   "random point in the region")
+        # the hand fits nowhere: the region's middle on the axis that is too narrow
+        rot = down_rotation(float(self.rng.uniform(-math.pi / 2, math.pi / 2)))
+        lo, hi = hand_region(bmin, bmax, rot, self.margin)
         point = np.array([*self.rng.uniform(lo, hi), self.top_z()])
         return self._found(self._hand_over(point, rot), rot, "random point in the region")
 
@@ -497,9 +507,11 @@ class _Exploration:
                                  avoided=self.avoided)
 
 
-#: Yaws a random approach draws at most, looking for one at which the open hand fits in the region (the last
-#: drawn is taken if none does: its point is the region's middle on the axis that is too narrow).
-YAW_DRAWS = 64
+#: Points a random approach draws at most, looking for one where the open hand fits at some yaw (if none
+#: does, a random yaw's point is the region's middle on the axis that is too narrow).
+POINT_DRAWS = 64
+#: The yaws a random approach chooses among (rad, about base z, pointing down): 1 degree apart.
+YAW_GRID = tuple(down_rotation(float(y)) for y in np.linspace(-math.pi / 2, math.pi / 2, 180, endpoint=False))
 
 
 def _shrunk(bounds_min, bounds_max, rot: np.ndarray, margin) -> tuple[np.ndarray, np.ndarray]:
@@ -510,11 +522,11 @@ def _shrunk(bounds_min, bounds_max, rot: np.ndarray, margin) -> tuple[np.ndarray
     return np.asarray(bounds_min[:2], dtype=float) + m, np.asarray(bounds_max[:2], dtype=float) - m
 
 
-def hand_fits(bounds_min, bounds_max, rot: np.ndarray, margin) -> bool:
-    """Whether the open hand (half extent ``margin`` (2,) along hand x, y, m) fits in the region's x, y at
-    orientation ``rot`` (3, 3)."""
+def hand_fits_at(bounds_min, bounds_max, rot: np.ndarray, margin, xy) -> bool:
+    """Whether the open hand (half extent ``margin`` (2,) along hand x, y, m) at orientation ``rot`` (3, 3)
+    with its axis at base ``xy`` (2,) m lies in the region's x, y."""
     lo, hi = _shrunk(bounds_min, bounds_max, rot, margin)
-    return bool((lo <= hi + 1e-12).all())
+    return bool((lo - 1e-12 <= xy).all() and (xy <= hi + 1e-12).all())
 
 
 def hand_region(bounds_min, bounds_max, rot: np.ndarray, margin) -> tuple[np.ndarray, np.ndarray]:
