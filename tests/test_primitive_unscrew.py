@@ -313,6 +313,38 @@ def test_a_pull_far_enough_is_success_only_with_the_cap_between_the_fingers():
     assert isinstance(out, Outcome) and out.event == "success", out
 
 
+def test_a_return_that_comes_down_on_the_cap_backs_off_opens_and_tries_again_then_fails_naming_the_force():
+    """The pads slid up off a cap still on; the return from there came down on its rim with a finger (200 N
+    for 27 s over the bus).  Past RETURN_FORCE_LIMIT_N the hand backs off RETURN_LIFT_M along the cap axis,
+    opens fully and returns again; after MAX_RETURN_BLOCKS of these the unscrew fails, naming the force."""
+    from services.executor.primitives.unscrew import MAX_RETURN_BLOCKS, RETURN_FORCE_LIMIT_N, RETURN_LIFT_M
+    cell = InProcessCell("empty")
+    tick = cell.tick_of("right")
+    prim = UnscrewBarrett(UnscrewParams(), CommonParams(), cell.embodiment("right"))
+    prim.initialise(tick)
+    pos, rot = np.array(tick.arm.ee_pose[:3]), quat_to_rot(tick.arm.ee_pose[3:])
+    prim.home_pos, prim.home_rot = pos + rot[:, 2] * 0.012, rot  # 12 mm on, toward the cap
+    pressing = (0.0, 0.0, -(RETURN_FORCE_LIMIT_N + 5.0), 0.0, 0.0, 0.0)
+    for k in range(MAX_RETURN_BLOCKS):
+        prim._enter("return", tick)
+        out = prim.update(dataclasses.replace(tick, arm=dataclasses.replace(tick.arm, wrench=pressing)))
+        assert prim.phase == "lift" and out.hand.mode == "aperture" and out.hand.aperture == 1.0, out
+        assert not any(out.twist)  # stopped at once
+        assert np.allclose(prim._lift_to, pos - rot[:, 2] * RETURN_LIFT_M)
+        going = prim.update(_later(tick, 4))
+        # a base-frame twist backing off, away from the cap
+        assert prim.phase == "lift" and float(np.dot(going.twist[:3], rot[:, 2])) < 0.0
+        lifted = dataclasses.replace(tick.arm, ee_pose=(*prim._lift_to, *tick.arm.ee_pose[3:]))
+        there = dataclasses.replace(tick, arm=lifted, hand=dataclasses.replace(tick.hand, aperture=1.0))
+        prim.update(_later(there, 8))
+        assert prim.phase == "return" and prim.return_blocks == k + 1
+    prim._enter("return", tick)
+    out = prim.update(dataclasses.replace(tick, arm=dataclasses.replace(tick.arm, wrench=pressing)))
+    assert isinstance(out, Outcome) and out.event == "failure", out
+    assert f"|F| {RETURN_FORCE_LIMIT_N + 5.0:.1f} N" in out.message
+    assert f"{MAX_RETURN_BLOCKS + 1} times" in out.message
+
+
 @pytest.mark.parametrize("side", ["right", "left"])
 def test_pinching_nothing_is_cap_lost_on_both_hands(side):
     """No cap between the fingers: they close on each other, closer than FINGER_MIN_DISTANCE."""

@@ -93,6 +93,13 @@ PULL_ACCEL_M_S2 = 0.3
 FILTER_TAU_S = 0.02
 #: A pull with a finger out of contact this long (s, from the pull's start or its re-squeeze) lost the cap.
 PULL_GRACE_S = 0.2
+#: A return to the initial pose pushing this hard (wrist |F|, N) has come down on the cap's rim (the pads
+#: slid up off the cap in the pull, and the release aperture is the pinch's, a few mm wider than the cap):
+#: it backs off RETURN_LIFT_M along the cap axis, opens the hand fully and returns again, at most
+#: MAX_RETURN_BLOCKS times (bottle 4 over the bus: a return pushed F1 onto the rim at 200 N for 27 s)
+RETURN_FORCE_LIMIT_N = 20.0
+RETURN_LIFT_M = 0.01
+MAX_RETURN_BLOCKS = 2
 #: Twist done when the measured angle is this close to TWIST_ANGLE, rad ...
 TWIST_TOL_RAD = math.radians(1.0)
 #: ... or this long after its profile ended (a joint limit or the cap holding the hand back), s.
@@ -250,6 +257,8 @@ class _Unscrew(Primitive):
         self._wrench: np.ndarray | None = None
         self._pull_held = False  # the pull holds the squeeze (the hand's stop) until a pad lets go
         self._pull_grace_ns = 0
+        self.return_blocks = 0
+        self._lift_to: np.ndarray | None = None
 
     # -------------------------------------------------------------- lifecycle
 
@@ -565,12 +574,40 @@ class _Unscrew(Primitive):
             self._enter("return", tick)
         return Commands(twist=(0.0,) * 6)
 
-    def _phase_return(self, tick: Tick) -> Commands:
+    def _phase_return(self, tick: Tick) -> Commands | Outcome:
+        force = float(np.linalg.norm(tick.arm.wrench[:3]))
+        if force > RETURN_FORCE_LIMIT_N:
+            return self._return_blocked(tick, force)
         e_pos, e_rot = self._pose_error(tick)
         if e_pos < POSE_TOL_M and e_rot < POSE_TOL_RAD:
             self._enter("pinch", tick)
             return self._pinch_command()
         return self._servo(tick, self.home_pos, self.home_rot)
+
+
+    def _return_blocked(self, tick: Tick, force: float) -> Commands | Outcome:
+        """The return met something: back off along the cap axis with the hand fully open (``lift``), then
+        return again; the unscrew fails after MAX_RETURN_BLOCKS of these."""
+        self.return_blocks += 1
+        self.measurements["return_blocked_n"] = force
+        if self.return_blocks > MAX_RETURN_BLOCKS:
+            return self._end(BaseEvent.FAILURE.value, (
+                f"the return to the initial pose met something at |F| {force:.1f} N > "
+                f"{RETURN_FORCE_LIMIT_N} N, "
+                f"{self.return_blocks} times (after {self.twist_moves} twists)"), tick)
+        pos = np.asarray(tick.arm.ee_pose[:3], dtype=float)
+        self._lift_to = pos - self.home_rot[:, 2] * RETURN_LIFT_M  # hand z points at the cap
+        self._enter("lift", tick)
+        return Commands(twist=(0.0,) * 6, hand=_hand_cmd("aperture", aperture=1.0))
+
+    def _phase_lift(self, tick: Tick) -> Commands:
+        """Back off to :attr:`_lift_to` (along the cap axis, away) while the hand opens, then return."""
+        e = float(np.linalg.norm(self._lift_to - np.asarray(tick.arm.ee_pose[:3])))
+        opened = abs(tick.hand.aperture - 1.0) < APERTURE_TOL
+        if (e < POSE_TOL_M and opened) or self._in_phase_s(tick) > HAND_WAIT_S:
+            self._enter("return", tick)
+            return Commands(twist=(0.0,) * 6)
+        return self._servo(tick, self._lift_to, self.home_rot)
 
 
 class UnscrewBarrett(_Unscrew):
