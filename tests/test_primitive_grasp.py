@@ -13,12 +13,13 @@ import math
 import numpy as np
 import pytest
 
-from common.geometry import quat_to_rot, yaw_of
+from common.geometry import axis_angle, quat_to_rot, rot_to_quat, yaw_of
 from common.messages import HandCommand
 from services.executor.harness import InProcessCell
 from services.executor.primitive import Commands, CommonParams, Outcome, ParamError, Tick, make_params
 from services.executor.primitives.grasp import (
     CLEAR_MARGIN_M,
+    REGAIN_CLEAR_M,
     Grasp,
     GraspEvent,
     GraspParams,
@@ -208,6 +209,74 @@ def test_an_alignment_that_reverses_halves_its_step_and_ends_once_it_is_small():
     assert steps[-1] >= p.align_min_step_m > steps[-1] / 2
     assert prim.phase == "sliding" and prim.measurements["align_converged"] == 1.0
     assert prim.corrections["alignment"] == len(steps) < p.max_alignments
+
+
+def _touches(prim: Grasp, t: Tick, rot: np.ndarray, levers, lower=None) -> list[str]:
+    """Feed ``prim`` one settled touch per lever (m, on 5 N) in turn, at orientation ``rot`` (3, 3), the hand
+    1 cm farther at each (its alignment step, level: along hand x across base z) and ``lower`` (m) lower; the
+    phase after each."""
+    phases, stamp = [], t.stamp_ns
+    pos0 = np.array(t.arm.ee_pose[:3])
+    across = np.array([rot[0, 0], rot[1, 0], 0.0]) / np.linalg.norm(rot[:2, 0])
+    quat = tuple(rot_to_quat(rot).tolist())
+    for k, lever in enumerate(levers):
+        pos = pos0 + across * 0.01 * k - np.array([0.0, 0.0, 0.0 if lower is None else lower[k]])
+        prim._enter(dataclasses.replace(t, stamp_ns=stamp), "touch", Commands())
+        wrench = (0.0, 0.0, -5.0, 0.0, 5.0 * lever, 0.0)
+        arm = dataclasses.replace(t.arm, ee_pose=(*pos.tolist(), *quat), wrench=wrench)
+        stamp += 100_000_000  # past the touch's settle time
+        prim.update(Tick(tick=t.tick + k + 1, stamp_ns=stamp, hand=t.hand, arm=arm))
+        phases.append(prim.phase)
+    return phases
+
+
+def test_a_tilted_hand_walking_after_a_contact_that_moves_with_it_goes_back_to_where_it_began():
+    """A hand tilted 12 degrees (the chapter's rotation error) lands its lowest fingertip on the table: the
+    contact moves with the hand, the lever stays 5 cm at every alignment step, and Eq. 3.1 would walk it
+    away for all its corrections.  The third such touch ends the alignment: the hand goes back, 1 cm over
+    the table, to where the fingertip first met it (past the object's top the walk crossed) and grasps
+    there, with no more alignment."""
+    cell = InProcessCell("empty")
+    t = cell.tick_of("right")
+    vertical = quat_to_rot(t.arm.ee_pose[3:])
+    tilted = vertical @ axis_angle((0.0, 1.0, 0.0), math.radians(12.0))
+    prim = Grasp(make_params(GraspParams), CommonParams(), cell.embodiment("right"))
+    prim.initialise(t)
+    # an object's top first (3 cm higher), then the table under the same fingertip, three times
+    phases = _touches(prim, t, tilted, [0.06, 0.05, 0.05, 0.05], lower=[0.0, 0.03, 0.03, 0.03])
+    assert phases == ["align", "align", "align", "regain"], phases
+    across = np.array([tilted[0, 0], tilted[1, 0], 0.0]) / np.linalg.norm(tilted[:2, 0])
+    met = np.array(t.arm.ee_pose[:3]) + across * 0.01 - [0.0, 0.0, 0.03]  # the first touch on the table
+    last = met + across * 0.02
+    assert np.allclose(prim.regain, [last + [0, 0, REGAIN_CLEAR_M], met + [0, 0, REGAIN_CLEAR_M]], atol=1e-9)
+    assert prim.measurements["support_return_m"] == pytest.approx(0.02, abs=1e-9)
+    # driven there, the approach resumes; its next off-centre touch starts the sliding grasp
+    quat = tuple(rot_to_quat(tilted).tolist())
+    stamp = t.stamp_ns + 10**9
+    for k, point in enumerate(list(prim.regain)):
+        arm = dataclasses.replace(t.arm, ee_pose=(*point.tolist(), *quat), wrench=(0.0,) * 6)
+        prim.update(Tick(tick=t.tick + 100 + k, stamp_ns=stamp + k * 4_000_000, hand=t.hand, arm=arm))
+    assert prim.phase == "approach" and np.allclose(prim.origin, met + [0, 0, REGAIN_CLEAR_M])
+    corrections = prim.corrections["alignment"]
+    prim._enter(dataclasses.replace(t, stamp_ns=stamp), "touch", Commands())
+    arm = dataclasses.replace(t.arm, ee_pose=(*met.tolist(), *quat), wrench=(0.0, 0.0, -5.0, 0.0, 0.3, 0.0))
+    prim.update(Tick(tick=t.tick + 200, stamp_ns=stamp + 10**8, hand=t.hand, arm=arm))
+    assert prim.phase == "sliding" and prim.corrections["alignment"] == corrections
+
+
+def test_the_walk_goes_on_held_vertical_or_after_a_contact_fixed_in_the_world():
+    """The same constant lever with the hand vertical is a flat top under one fingertip (the grasp trials
+    without the error: every walk of 3 to 10 steps held), and a tilted hand whose lever shrinks by each step
+    is nearing a fixed contact: both keep aligning."""
+    cell = InProcessCell("empty")
+    t = cell.tick_of("right")
+    vertical = quat_to_rot(t.arm.ee_pose[3:])
+    tilted = vertical @ axis_angle((0.0, 1.0, 0.0), math.radians(12.0))
+    for rot, levers in ((vertical, [0.05] * 5), (tilted, [0.09, 0.08, 0.07, 0.06, 0.05])):
+        prim = Grasp(make_params(GraspParams), CommonParams(), cell.embodiment("right"))
+        prim.initialise(t)
+        assert _touches(prim, t, rot, levers) == ["align"] * 5
+        assert not prim.on_support and "support_return_m" not in prim.measurements
 
 
 @pytest.mark.slow

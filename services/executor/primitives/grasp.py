@@ -23,7 +23,9 @@ tick); the hand stops at once on a contact and Eq. 3.1 is judged on the firmest 
 alignment correction moves ``align_step_m`` sideways; commanded velocities are rate-limited
 (a velocity step reads as a force) and straight moves are closed on the measured hand
 position (the arm's velocity servo drifts sideways); the wrist sensor is tared at the start of the
-approach, so a grasp that starts pressing on something first backs off out of it (``clear``).
+approach, so a grasp that starts pressing on something first backs off out of it (``clear``); a hand
+tilted off the vertical whose alignment walks after a contact that moves with it (its lowest fingertip on
+the table) goes back to where that contact began and grasps there (``regain``).
 """
 
 from __future__ import annotations
@@ -296,6 +298,11 @@ def _check_tick(tick: Tick) -> str | None:
 LINE_GAIN = 8.0
 
 
+def _across(v: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """The part of ``v`` (3,) across the unit direction ``d`` (3,)."""
+    return v - d * float(v @ d)
+
+
 def _keep_line(tick: Tick, origin: np.ndarray, direction: np.ndarray, v_hand: np.ndarray) -> np.ndarray:
     """``v_hand`` (3,) plus the hand-frame velocity that pulls the hand back onto the line
     through ``origin`` (base frame, m) along ``direction`` (hand frame, unit)."""
@@ -321,6 +328,17 @@ CLEAR_MARGIN_M = 0.005
 #: the back-off out of a starting contact ends after this much travel whatever it reads (a stiff contact lets
 #: go within millimetres; a sensor bias never does), m
 CLEAR_MAX_M = 0.03
+#: A hand tilted more than this from the vertical (its grasp direction against base -z, rad) comes down on the
+#: support with one fingertip first: that contact moves with the hand, and Eq. 3.1 walks after it
+SUPPORT_TILT_RAD = math.radians(5.0)
+#: ... which shows as SUPPORT_TOUCHES touches in a row, each after an alignment step, whose lever changed by
+#: under SUPPORT_LEVER_FRACTION of the step (a contact fixed in the world shifts by the whole step) at the
+#: same height (base z, within SUPPORT_HEIGHT_TOL_M, m) and on the same side
+SUPPORT_TOUCHES = 3
+SUPPORT_LEVER_FRACTION = 0.3
+SUPPORT_HEIGHT_TOL_M = 0.002
+#: the way back to where the support was first met goes this far over the table, m
+REGAIN_CLEAR_M = 0.01
 
 
 class _Judge:
@@ -387,6 +405,10 @@ class Grasp(Primitive):
         self.align_sign = 0.0  # +1: the contact is on the hand's +x side (T_y > 0)
         self.align_step = p.align_step_m  # m, halved at each reversal
         self.align_from = np.zeros(3)
+        # the off-centre touches: (hand position m, its height m, lever m)
+        self.touches: list[tuple[np.ndarray, float, float]] = []
+        self.on_support = False  # the walk was after a support under one fingertip: no more alignment
+        self.regain: list[np.ndarray] = []  # base-frame waypoints back to where the support was met, m
         self.touch_peak: tuple[float, float, float] | None = None  # (|F| N, Fz N, Ty N m)
         self.touch_force = 0.0
         self.contact_ticks = 0  # consecutive ticks above the contact threshold
@@ -535,7 +557,10 @@ class Grasp(Primitive):
         # the torque per unit force is where the contact is along x: a touch spread over the fingertips
         # (a table under all three) is centred however hard it presses
         off_centre = abs(ty) > p.torque_threshold_nm and abs(ty) / force > p.align_band_m
-        if p.alignment and off_centre and self.corrections["alignment"] < p.max_alignments:
+        aligning = p.alignment and not self.on_support and self.corrections["alignment"] < p.max_alignments
+        if aligning and off_centre:
+            if self._walking_on_support(tick, ty / force):
+                return self._enter(tick, "regain", STOP)
             sign = 1.0 if ty > 0 else -1.0
             if self.align_sign and sign != self.align_sign:  # overshot: the balance lies in between
                 self.align_step *= 0.5
@@ -565,6 +590,58 @@ class Grasp(Primitive):
         back = -self.direction if touching else np.zeros(3)
         v = p.correction_velocity_m_s * (self.align_sign * np.array([1.0, 0.0, 0.0]) + back)
         return self.ramp(v)
+
+    def _walking_on_support(self, tick: Tick, lever: float) -> bool:
+        """Whether the alignment walks after a contact that moves with the hand: a tilted hand's lowest
+        fingertip on the support (the table), not the object's edge.  Then the way back to where the
+        fingertip first met it is planned (``regain``: an object the walk passed over lies between the
+        fingers there) and the alignment is over.
+
+        Under the chapter's rotation error (up to 15 deg) the grasp trials' robust grasps walked 10 steps
+        the same way at a constant lever, away from the object, and 33 of 36 that used up their 10
+        alignments failed; held vertical, the hand never walked after the support (26 of 26 walks of 3
+        to 10 steps held).
+        """
+        pos = np.array(tick.arm.ee_pose[:3])
+        d = self._base_direction(tick)
+        self.touches.append((pos, float(pos[2]), lever))  # the support is level: its height is base z
+        tilt = math.acos(float(np.clip(-d[2], -1.0, 1.0)))
+        run = self.touches[-SUPPORT_TOUCHES:]
+        if tilt < SUPPORT_TILT_RAD or len(run) < SUPPORT_TOUCHES:
+            return False
+        for (p0, z0, l0), (p1, z1, l1) in zip(run, run[1:], strict=False):
+            moved = float(np.linalg.norm(_across(p1 - p0, d)))
+            same_side, same_height = l0 * l1 > 0.0, abs(z1 - z0) <= SUPPORT_HEIGHT_TOL_M
+            if moved < 0.5 * self.params.align_min_step_m or not (same_side and same_height) \
+                    or abs(l1 - l0) > SUPPORT_LEVER_FRACTION * moved:
+                return False
+        # where the fingertip first met the support: nearest to what the walk passed over or came from
+        up = np.array([0.0, 0.0, REGAIN_CLEAR_M])
+        self.regain = [pos + up, run[0][0] + up]
+        self.on_support = True
+        self.measurements["support_tilt_rad"] = tilt
+        self.measurements["support_return_m"] = float(np.linalg.norm((run[0][0] - pos)[:2]))  # level
+        return True
+
+    def _regain(self, tick: Tick, w: np.ndarray) -> Commands:
+        """Back to where the support was first met along :attr:`regain` (up, then across), closed on the
+        measured position like the finger-lost shift; then the approach resumes there, with no more
+        alignment."""
+        pos, rot = pose_parts(tick.arm.ee_pose)
+        e = self.regain[0] - pos
+        blocked = float(np.linalg.norm(w[:3])) >= self.params.shift_force_limit_n
+        if blocked or self._in_phase_s(tick) > 2 * ALIGN_MAX_S:
+            self.measurements["regain_blocked"] = 1.0
+            return self._start_sliding(tick)
+        if float(np.linalg.norm(e)) < SHIFT_TOL_M:
+            self.regain.pop(0)
+            if not self.regain:
+                self.origin = pos
+                return self._enter(tick, "approach", STOP)
+            e = self.regain[0] - pos
+        v = LINE_GAIN * e
+        v *= min(1.0, 4 * self.params.correction_velocity_m_s / max(float(np.linalg.norm(v)), 1e-9))
+        return self.ramp(rot.T @ v)
 
     def _base_direction(self, tick: Tick) -> np.ndarray:
         rot = quat_to_rot(tick.arm.ee_pose[3:])
