@@ -585,9 +585,7 @@ class Grasp(Primitive):
         if moved >= self.align_step or self._in_phase_s(tick) > ALIGN_MAX_S:
             self.origin = pos  # the new line starts here, shifted sideways
             return self._enter(tick, "approach", STOP)
-        touching = float(np.linalg.norm(w[:3])) >= 0.5 * p.force_threshold_n \
-            or any(f.force_n >= 0.5 * p.force_threshold_n for f in tick.hand.fingers)
-        back = -self.direction if touching else np.zeros(3)
+        back = -self.direction if self._pressing(tick, w, 0.5) else np.zeros(3)
         v = p.correction_velocity_m_s * (self.align_sign * np.array([1.0, 0.0, 0.0]) + back)
         return self.ramp(v)
 
