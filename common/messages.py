@@ -530,12 +530,14 @@ class CapRequest:
 
 @message("mp.CapReply")
 class CapReply:
-    """The cap's centre (3,) m and a top approach vector (a pose as in :class:`ObjectCluster`)."""
+    """The cap's centre (3,) m, a top approach vector (a pose as in :class:`ObjectCluster`) and the cap's
+    footprint diameter, m (0: not measured)."""
     stamp_ns: int
     found: bool
     centre: Floats = ()
     approach: Pose | None = None
     error: str = ""
+    diameter_m: float = 0.0
 
 
 @message("mp.AnnotatedImage")

@@ -438,14 +438,23 @@ def test_empty_box_clusters(seed):
     check_isolated_centroids("empty_box", seed, box_bounds(seed))
 
 
-def cap_truth(world: World) -> np.ndarray:
-    """Centre of the visible cap's geometry (footprint centre, middle of its height), m."""
+def cap_hull(world: World) -> np.ndarray:
+    """(k, 3) m: the hull points of the visible cap's geoms."""
     m, d = world.model, world.data
     body = next(b for b in range(m.nbody) if (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "")
                 .startswith("cap_"))
-    hull = np.vstack([geom_hull(m, d, g)[0] for g in range(m.ngeom)
+    return np.vstack([geom_hull(m, d, g)[0] for g in range(m.ngeom)
                       if m.geom_bodyid[g] == body and m.geom_rgba[g, 3] > 0])
+
+
+def cap_truth(world: World) -> np.ndarray:
+    """Centre of the visible cap's geometry (footprint centre, middle of its height), m."""
+    hull = cap_hull(world)
     return np.r_[truth_centre_xy(hull), (hull[:, 2].min() + hull[:, 2].max()) / 2]
+
+
+#: the cap's measured diameter against its geometry's (the camera sees its top and one side), m
+CAP_DIAMETER_TOL_M = 0.002
 
 
 @pytest.mark.parametrize("bottle", range(1, 9))
@@ -459,6 +468,11 @@ def test_held_bottle_cap_within_1cm(bottle):
     assert approach[:2] == pytest.approx(centre[:2].tolist()) and approach[2] >= centre[2]
     np.testing.assert_allclose(quat_to_rot(approach[3:])[:, 2], [0, 0, -1], atol=1e-9)
     assert len(cap) >= P.MIN_CAP_POINTS
+    m = world.model
+    top = m.geom(next(g for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER
+                      and (m.body(m.geom_bodyid[g]).name or "").startswith("cap_")))
+    diameter = 2 * float(top.size[0])  # the cap's top disc; the skirt's boxes end at its rim
+    assert abs(P.cap_diameter(cap) - diameter) < CAP_DIAMETER_TOL_M, (P.cap_diameter(cap), diameter)
 
 
 def test_detect_is_deterministic_for_a_seed():

@@ -19,7 +19,15 @@ from common.geometry import down_rotation, quat_to_rot, rot_to_quat
 from common.messages import CapReply, DetectReply, ObjectCluster
 from services.executor.harness import InProcessCell
 from services.executor.primitive import ParamError, Registry, make_params
-from services.executor.primitives.perception import ACROSS_TURN_RAD, FINGERTIP_M, DetectCap, DetectObjects
+from services.executor.primitives.perception import (
+    ACROSS_TURN_RAD,
+    CAP_GRASP_HEIGHT_M,
+    CAP_MAX_RADIUS_M,
+    CAP_REFERENCE_RADIUS_M,
+    FINGERTIP_M,
+    DetectCap,
+    DetectObjects,
+)
 from services.executor.queries import NoQueries, OffTick
 
 HELD_STILL_M = 1e-3  # the hand moves less than this while the primitive waits for the answer
@@ -127,6 +135,27 @@ def test_detect_cap_puts_the_pinching_fingers_around_the_cap():
     assert np.allclose(quat_to_rot(hand[3:]), down_rotation(2.0), atol=1e-9)
     missing = run(DetectCap, {}, ScriptedPort(CapReply(stamp_ns=1, found=False)))[0].outcome
     assert missing.event == "not_found"
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_detect_cap_raises_a_barrett_pinch_over_a_wider_cap(side):
+    """The Barrett's fingertips curl up as they close: a wider cap is pinched lower unless the hand goes
+    higher (bottle 4's 60 mm cap); the SDH2's pinch closes at one height."""
+    def height(diameter_m: float, **values) -> float:
+        port = ScriptedPort(CapReply(stamp_ns=1, found=True, centre=(0.5, 0.1, 1.05), diameter_m=diameter_m))
+        out = run(DetectCap, {"near": [0.5, 0.1, 1.1], **values}, port, side=side)[0].outcome
+        assert out.event == "found", out.message
+        return out.outputs["approach"][2] - 1.05
+
+    kind = "barrett" if side == "right" else "sdh2"
+    reference = CAP_GRASP_HEIGHT_M[kind]
+    assert height(0.0) == pytest.approx(reference, abs=POSE_TOL)  # not measured: the reference cap's
+    assert height(2 * CAP_REFERENCE_RADIUS_M) == pytest.approx(reference, abs=POSE_TOL)
+    raised = height(0.060) - reference
+    expected = {"barrett": 0.48 * (0.030 - CAP_REFERENCE_RADIUS_M), "sdh2": 0.0}[kind]
+    assert raised == pytest.approx(expected, abs=POSE_TOL)
+    assert height(0.5) == pytest.approx(height(2 * CAP_MAX_RADIUS_M), abs=POSE_TOL)  # no wider than a cap
+    assert height(0.060, grasp_height_m=0.1) == pytest.approx(0.1, abs=POSE_TOL)  # a given height stands
 
 
 APPROACH_TOL_M = 0.01  # the approach's x, y over the object's footprint centre, and its height

@@ -541,6 +541,12 @@ def detect(points: np.ndarray, pixels: np.ndarray, bounds_min: Sequence[float], 
     return seg, tuple(describe(seg.cluster(i)) for i in range(seg.n_clusters))
 
 
+def cap_diameter(cap: np.ndarray) -> float:
+    """The diameter (m) of a cap's footprint: the mean of its extents along the footprint's principal
+    axes (:func:`horizontal_frame`), from the cap's points (k, 3) m."""
+    return float(np.mean(horizontal_frame(cap)[3]))
+
+
 def find_cap(points: np.ndarray, near: Sequence[float], radius_m: float,
              depth_m: float = CAP_DEPTH_M) -> tuple[np.ndarray, tuple[float, ...], np.ndarray]:
     """The cap of the bottle whose top is near ``near``: the centroid of the top ``depth_m`` of it.

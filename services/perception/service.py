@@ -183,8 +183,10 @@ class Looker:
         except P.PerceptionError as e:
             return (CapReply(stamp_ns=snap.stamp_ns, found=False, error=str(e)),
                     partial(annotate, snap, caption=f"cap: {e}"))
-        out = CapReply(stamp_ns=snap.stamp_ns, found=True, centre=tuple(centre.tolist()), approach=approach)
-        caption = f"cap at {np.round(centre, 3).tolist()} ({len(cap_pts)} points)"
+        diameter = P.cap_diameter(cap_pts)
+        out = CapReply(stamp_ns=snap.stamp_ns, found=True, centre=tuple(centre.tolist()), approach=approach,
+                       diameter_m=diameter)
+        caption = f"cap at {np.round(centre, 3).tolist()}, {diameter * 1e3:.0f} mm ({len(cap_pts)} points)"
         return out, partial(annotate, snap, caption=caption, approaches=[(centre, approach)],
                             highlight=cap_pts)
 

@@ -31,8 +31,18 @@ from services.executor.primitives.unscrew import FINGERS_CENTRE
 #: Fingertips past the hand frame along its z, open hand, per hand kind (m; models/*.xml).
 FINGERTIP_M = {"barrett": 0.144, "sdh2": 0.175, "parallel": 0.054}
 #: The hand frame above a cap's centre where the grasping fingertips close on its side, per hand kind (m;
-#: measured in tests/test_primitive_unscrew.py).
+#: measured in tests/test_primitive_unscrew.py), for a cap of CAP_REFERENCE_RADIUS_M ...
 CAP_GRASP_HEIGHT_M = {"barrett": 0.125, "sdh2": 0.167}
+CAP_REFERENCE_RADIUS_M = 0.015
+#: ... and how much higher per m of cap radius more, as the pinch closes less far, per hand kind (m/m).  A
+#: Barrett fingertip curls up as it closes: over the 8 bottles (caps 25 to 60 mm) the pinch's contacts lay
+#: 123.1 mm under the palm at 15.2 mm off the cap axis and 132.0 mm at 33.6 mm (0.48 mm/mm, Dec. 24); at
+#: one height for all, bottle 4's 60 mm cap was pinched 5.5 mm under its centre, below its skirt on the
+#: jar's rim, and its twists turned nothing.  The SDH2's pinch pads stay within 2 mm of one height from
+#: 17 to 42 mm (its model's pad sites, 142.0 to 143.7 mm).
+CAP_GRASP_HEIGHT_PER_RADIUS = {"barrett": 0.48, "sdh2": 0.0}
+#: The widest cap the height follows, m (the open pinch's fingertips stand 68 mm off the axis).
+CAP_MAX_RADIUS_M = 0.04
 #: Default detection region: the table top between the hands at home (y = +-0.35 m, the fingers hanging into
 #: view down to z ~ 0.83 m: perception has no self-filter yet), up to 30 cm above it (base frame, m).
 TABLE_BOUNDS_MIN = (0.25, -0.28, 0.74)
@@ -878,7 +888,8 @@ class DetectCapParams:
     yaw_rad: float = param(math.radians(120.0), unit="rad", lo=-math.pi, hi=math.pi,
                            doc="yaw of the hand x axis at the cap grasp (the twists turn it further)")
     grasp_height_m: float | None = param(None, unit="m", lo=0.0, hi=0.5,
-                                         doc="hand frame above the cap's centre; None: the hand kind's")
+                                         doc="hand frame above the cap's centre; None: the hand kind's, "
+                                             "for the cap's measured diameter")
     above_m: float = param(0.06, unit="m", lo=0.0, hi=0.5, doc="the waypoint above the approach")
     query_timeout_s: float = param(10.0, unit="s", lo=0.1, hi=120.0, doc="wall seconds for the answer")
     error: str = param("none", choices=tuple(approach_error.ERRORS),
@@ -909,6 +920,15 @@ class DetectCap(_Asking):
         # the middle of the pinching fingers, as unscrew centres them on the cap
         self.centre_hand = np.array([*FINGERS_CENTRE.get((kind, "pinch"), (0.0, 0.0)), 0.0])
 
+    def grasp_height(self, diameter_m: float) -> float:
+        """The hand frame's height (m) above the cap's centre for a cap ``diameter_m`` (m) across (0: not
+        measured, the hand kind's reference cap): the given ``grasp_height_m``, else the hand kind's."""
+        if self.params.grasp_height_m is not None or not (math.isfinite(diameter_m) and diameter_m > 0):
+            return self.height
+        slope = CAP_GRASP_HEIGHT_PER_RADIUS.get(self.embodiment.hand_kind, 0.0)
+        radius = min(diameter_m / 2, CAP_MAX_RADIUS_M)  # a wider "cap" is the bottle's body seen with it
+        return self.height + slope * (radius - CAP_REFERENCE_RADIUS_M)
+
     def ask(self) -> concurrent.futures.Future:
         p = self.params
         return self.port.ask(keys.perception_cap(self.embodiment.cell),
@@ -921,13 +941,14 @@ class DetectCap(_Asking):
             return Outcome("not_found", f"no cap within {self.params.radius_m} m of {self.params.near}")
         c, yaw = np.array(answer.centre), self.params.yaw_rad
         rot = down_rotation(yaw)
-        hand = c + [0.0, 0.0, self.height] - rot @ self.centre_hand
+        hand = c + [0.0, 0.0, self.grasp_height(answer.diameter_m)] - rot @ self.centre_hand
         # the error draws from (seed, the snapshot's stamp), as approach_vector's: a lockstep run repeats
         rng = np.random.default_rng([self.params.seed, since_reset_ns(answer.stamp_ns, tick)])
         dp, dr = approach_error.draw(rng, self.params.error)
         hand, rot = approach_error.apply(hand, rot, dp, dr)
-        return Outcome("found", f"cap at {np.round(c, 3).tolist()}",
-                       measurements={"error_m": float(np.linalg.norm(dp))},
+        return Outcome("found", f"cap at {np.round(c, 3).tolist()}, {answer.diameter_m * 1e3:.0f} mm across",
+                       measurements={"error_m": float(np.linalg.norm(dp)),
+                                     "cap_diameter_m": float(answer.diameter_m)},
                        outputs={"cap_centre": tuple(float(v) for v in c), "approach": _pose(hand, rot),
                                 "approach_waypoints": [_pose(hand + [0.0, 0.0, self.params.above_m], rot)],
                                 "error_m": tuple(dp.tolist()), "error_rad": tuple(dr.tolist())})
