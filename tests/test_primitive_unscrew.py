@@ -347,9 +347,10 @@ def test_a_return_that_comes_down_on_the_cap_backs_off_opens_and_tries_again_the
 
 @pytest.mark.parametrize("side", ["right", "left"])
 def test_pinching_nothing_is_cap_lost_on_both_hands(side):
-    """No cap between the fingers: they close on each other, closer than FINGER_MIN_DISTANCE."""
+    """No cap between the fingers: they close on each other, closer than FINGER_MIN_DISTANCE (without the
+    reactive adaptation, which would first lower the hand: see the next test)."""
     cell = InProcessCell("empty")
-    run = unscrew(cell, side=side, timeout_s=10.0)
+    run = unscrew(cell, side=side, timeout_s=10.0, reactive=False)
     assert run.outcome.event == UnscrewEvent.CAP_LOST, run.outcome
     seen = run.outcome.measurements
     if "finger_distance_m" in seen:  # they met on their taxels
@@ -357,6 +358,31 @@ def test_pinching_nothing_is_cap_lost_on_both_hands(side):
     else:  # they met edge to edge, off the taxels
         assert seen["blocked_fingers"] == 2, seen
     assert run.outcome.outputs["twist_moves"] == 0
+
+
+@pytest.mark.parametrize("reactive", [True, False])
+def test_the_reactive_unscrew_lowers_the_hand_after_an_empty_pinch(reactive):
+    """Fingers blocked on nothing at the initial pose: the reactive unscrew lowers that pose DESCEND_STEP_M
+    along the cap axis and pinches again, MAX_DESCENTS times, then gives up as cap lost; without the
+    adaptation it gives up at once."""
+    from services.executor.primitives.unscrew import DESCEND_STEP_M, MAX_DESCENTS
+    cell = InProcessCell("empty")
+    tick = cell.tick_of("right")
+    prim = UnscrewBarrett(UnscrewParams(reactive=reactive), CommonParams(), cell.embodiment("right"))
+    prim.initialise(tick)
+    fingers = tuple(dataclasses.replace(f, blocked=True, in_contact=False) for f in tick.hand.fingers)
+    empty = dataclasses.replace(tick, hand=dataclasses.replace(tick.hand, fingers=fingers))
+    start, axis = prim.home_pos.copy(), prim.home_rot[:, 2]
+    for k in range(MAX_DESCENTS if reactive else 0):
+        prim._enter("pinch", tick)
+        out = prim.update(empty)
+        assert not isinstance(out, Outcome) and prim.phase == "release", out
+        np.testing.assert_allclose(prim.home_pos, start + axis * DESCEND_STEP_M * (k + 1), atol=1e-12)
+    prim._enter("pinch", tick)
+    out = prim.update(empty)
+    assert isinstance(out, Outcome) and out.event == UnscrewEvent.CAP_LOST, out
+    assert out.measurements["descents"] == (MAX_DESCENTS if reactive else 0)
+    assert ("lowered" in out.message) == reactive, out.message
 
 
 # ------------------------------------------------------------------ unscrewing

@@ -132,6 +132,12 @@ APPROACH_FORCE_LIMIT_N = 10.0
 #: CONTACT_BACKOFF_M along its z axis and takes that as the initial pose; contact farther away is a failure.
 CONTACT_ZONE_M = 0.015
 CONTACT_BACKOFF_M = 0.002
+#: The reactive unscrew's answer to fingers that close on nothing at the initial pose: the cap is below them
+#: (the approach's +-1.5 cm noise put the hand 14 mm over bottle 2's cap, its pads closing over it), so the
+#: initial pose goes DESCEND_STEP_M further along the cap axis and the hand pinches again, MAX_DESCENTS
+#: times at most; the return's force guard stops a descent on the bottle.
+DESCEND_STEP_M = 0.007
+MAX_DESCENTS = 2
 
 
 class UnscrewEvent:
@@ -167,7 +173,8 @@ class UnscrewParams:
                                           doc="CAP_REMOVED_DISTANCE: pull distance with the cap held that "
                                               "counts as removed")
     reactive: bool = param(True, doc="re-centre the hand on the averaged contacts before each new pinch "
-                                     "(the reactive adaptation of Fig. 3.12)")
+                                     "(the reactive adaptation of Fig. 3.12), and lower it along the cap "
+                                     "axis when the fingers close on nothing")
     thread: str = param("right", choices=("right", "left"),
                         doc="thread hand: right = unscrew counter-clockwise seen from the hand")
     twist_speed_rad_s: float = param(1.0, unit="rad/s", lo=0.05, hi=1.4, doc="angular speed of a twist")
@@ -258,6 +265,7 @@ class _Unscrew(Primitive):
         self._pull_held = False  # the pull holds the squeeze (the hand's stop) until a pad lets go
         self._pull_grace_ns = 0
         self.return_blocks = 0
+        self.descents = 0  # the initial pose lowered along the cap axis after an empty pinch
         self._lift_to: np.ndarray | None = None
 
     # -------------------------------------------------------------- lifecycle
@@ -363,7 +371,7 @@ class _Unscrew(Primitive):
         m = {"twist_moves": float(self.twist_moves), "regrasps": float(self.regrasps),
              "corrections": float(self.corrections), "elapsed_s": (tick.stamp_ns - self.start_ns) * 1e-9,
              "correction_m": float(np.linalg.norm(self.correction_total)),
-             "approach_short_m": self.approach_short_m}
+             "approach_short_m": self.approach_short_m, "descents": float(self.descents)}
         m.update(extra)
         self.measurements = m
         return m
@@ -421,11 +429,14 @@ class _Unscrew(Primitive):
         hand = tick.hand
         if self._closed_empty(hand):
             seen = self._empty_measure(hand)
+            if p.reactive and self.descents < MAX_DESCENTS:
+                return self._descend(tick)
             what = (f"contacts {seen['finger_distance_m'] * 1e3:.1f} mm apart < "
                     f"{p.finger_min_distance_m * 1e3:.1f} mm" if "finger_distance_m" in seen
                     else "fingers blocked without a contact")
-            return self._end(UnscrewEvent.CAP_LOST, f"fingers closed on nothing at the initial pose ({what})",
-                             tick, **seen)
+            lowered = f", lowered {self.descents} times" if self.descents else ""
+            return self._end(UnscrewEvent.CAP_LOST, f"fingers closed on nothing at the initial pose ({what}"
+                             f"{lowered})", tick, **seen)
         fs = self._grasping(hand)
         reached = all(f.in_contact and abs(f.force_n - p.finger_grasping_force_n)
                       <= FORCE_TOLERANCE * p.finger_grasping_force_n for f in fs)
@@ -442,6 +453,13 @@ class _Unscrew(Primitive):
             forces = ", ".join(f"{f.name} {f.force_n:.2f} N" for f in fs)
             return self._end(UnscrewEvent.CAP_LOST, f"no pinch within {PINCH_TIMEOUT_S} s ({forces})", tick)
         return self._servo(tick, self.home_pos, self.home_rot)
+
+    def _descend(self, tick: Tick) -> Commands | Outcome:
+        """Lower the initial pose DESCEND_STEP_M along the cap axis (hand z points at the cap), then open,
+        return and pinch again."""
+        self.descents += 1
+        self.home_pos = self.home_pos + self.home_rot[:, 2] * DESCEND_STEP_M
+        return self._release(tick, "cap_lost")
 
     def _phase_tare(self, tick: Tick) -> Commands:
         """A short stillness, then zero the wrist: the grasp's preload is not a twist torque or pull."""
