@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from common.geometry import down_rotation, quat_to_rot
+from common.geometry import axis_angle, down_rotation, quat_to_rot, rot_to_quat
 from common.messages import HandCommand
 from services.arm.kinematics import LIMIT_MARGIN_RAD, damped_pinv_solve
 from services.executor.harness import InProcessCell
@@ -292,6 +292,30 @@ def test_the_pull_holds_the_squeeze_and_squeezes_again_when_a_pad_lets_go():
     assert not isinstance(within, Outcome) and within.hand is None and prim.phase == "pull"
     lost = prim.update(_touching(_later(tick, 16 + int(PULL_GRACE_S * 1e3) + 8), {"f1": pinched["f1"]}))
     assert prim.phase == "release" and prim.lost_in_row == 1, (prim.phase, lost)
+
+
+def test_losses_in_a_row_count_only_without_a_whole_twist_between():
+    """A twist that turns its whole TWIST_ANGLE with the pads on the cap resets the count of losses: the pull
+    that slides them off next is the cap still on (a top-edge pinch), which cap_lost would end at 4."""
+    cell = InProcessCell("empty")
+    tick = cell.tick_of("right")
+    p = UnscrewParams()
+    prim = UnscrewBarrett(p, CommonParams(), cell.embodiment("right"))
+    prim.initialise(tick)
+    prim.lost_in_row = p.max_regrasps - 1
+    pos, rot = np.array(tick.arm.ee_pose[:3]), quat_to_rot(tick.arm.ee_pose[3:])
+    prim.twist_pos0, prim.twist_rot0 = pos, rot
+    prim.twist_axis = prim.twist_sign * rot[:, 2]
+    prim.pivot = pos
+    prim._enter("twist", tick)
+    pinched = {"f1": (0.0, 0.014, 0.125), "f2": (0.0, -0.014, 0.125)}
+    short = prim.update(_touching(_later(tick, 8), pinched))
+    assert not isinstance(short, Outcome) and prim.phase == "twist" and prim.lost_in_row == p.max_regrasps - 1
+    goal = np.radians(p.twist_angle_deg)
+    turned = axis_angle(prim.twist_axis, goal) @ rot
+    whole = dataclasses.replace(tick, arm=dataclasses.replace(tick.arm, ee_pose=(*pos, *rot_to_quat(turned))))
+    done = prim.update(_touching(_later(whole, 5000), pinched))
+    assert not isinstance(done, Outcome) and prim.phase == "pull" and prim.lost_in_row == 0
 
 
 def test_a_pull_far_enough_is_success_only_with_the_cap_between_the_fingers():

@@ -33,9 +33,9 @@ when all of them touch); fingers that meet each other with nothing between them 
 
 Events: ``success`` (cap removed), ``failure``, ``timeout``, ``preempted`` and
 ``cap_lost`` (nothing between the fingers at the initial pose, or lost ``max_regrasps`` times in a
-row), ``torque_limit`` (the torque limit hit ``max_regrasps`` times in a row), ``twist_limit``
-(``max_twist_moves`` twists without the cap coming off).  Every outcome reports ``twist_moves``,
-``elapsed_s``, ``regrasps``, ``corrections`` and ``correction_m`` (total re-centring).
+row with no whole twist between), ``torque_limit`` (the torque limit hit ``max_regrasps`` times in a
+row), ``twist_limit`` (``max_twist_moves`` twists without the cap coming off).  Every outcome reports
+``twist_moves``, ``elapsed_s``, ``regrasps``, ``corrections`` and ``correction_m`` (total re-centring).
 
 Embodiment-specific: :class:`UnscrewBarrett` (right arm) and :class:`UnscrewSdh2` (left arm) differ
 only in where their grasping fingers meet in the hand frame (the twist centre).
@@ -500,8 +500,14 @@ class _Unscrew(Primitive):
         self._measure(tick, torque_nm=torque, turned_rad=turned)
         end_s = _duration(goal, p.twist_speed_rad_s, TWIST_ACCEL_RAD_S2) + TWIST_OVERTIME_S
         over = self._in_phase_s(tick) > end_s
-        if (angle >= goal and abs(goal - turned) < TWIST_TOL_RAD) or over:
+        turned_fully = angle >= goal and abs(goal - turned) < TWIST_TOL_RAD
+        if turned_fully or over:
             self.torque_in_row = 0
+            if turned_fully:
+                # the pads held the cap through a whole twist: a pull that slides them off it next is the cap
+                # still on, not lost (the noise's hand 13 mm high pinched bottle 2's cap by its top edge:
+                # 4 twists of 0.65 rad, each pull slipping off at 3-5 N, ended "lost 4 times in a row")
+                self.lost_in_row = 0
             self.pull_start = np.asarray(tick.arm.ee_pose[:3]).copy()
             self.pull_rot = quat_to_rot(tick.arm.ee_pose[3:])
             self._wrench = None
