@@ -155,6 +155,7 @@ def test_detect_cap_raises_a_barrett_pinch_over_a_wider_cap(side):
     expected = {"barrett": 0.48 * (0.030 - CAP_REFERENCE_RADIUS_M), "sdh2": 0.0}[kind]
     assert raised == pytest.approx(expected, abs=POSE_TOL)
     assert height(0.5) == pytest.approx(height(2 * CAP_MAX_RADIUS_M), abs=POSE_TOL)  # no wider than a cap
+    assert height(0.025) == pytest.approx(reference, abs=POSE_TOL)  # a narrower cap: the reference's
     assert height(0.060, grasp_height_m=0.1) == pytest.approx(0.1, abs=POSE_TOL)  # a given height stands
 
 

@@ -34,12 +34,12 @@ FINGERTIP_M = {"barrett": 0.144, "sdh2": 0.175, "parallel": 0.054}
 #: measured in tests/test_primitive_unscrew.py), for a cap of CAP_REFERENCE_RADIUS_M ...
 CAP_GRASP_HEIGHT_M = {"barrett": 0.125, "sdh2": 0.167}
 CAP_REFERENCE_RADIUS_M = 0.015
-#: ... and how much higher per m of cap radius more, as the pinch closes less far, per hand kind (m/m).  A
-#: Barrett fingertip curls up as it closes: over the 8 bottles (caps 25 to 60 mm) the pinch's contacts lay
-#: 123.1 mm under the palm at 15.2 mm off the cap axis and 132.0 mm at 33.6 mm (0.48 mm/mm, Dec. 24); at
-#: one height for all, bottle 4's 60 mm cap was pinched 5.5 mm under its centre, below its skirt on the
-#: jar's rim, and its twists turned nothing.  The SDH2's pinch pads stay within 2 mm of one height from
-#: 17 to 42 mm (its model's pad sites, 142.0 to 143.7 mm).
+#: ... and how much higher per m of cap radius more (none for a narrower cap), as the pinch closes less far,
+#: per hand kind (m/m).  A Barrett fingertip curls up as it closes: over the 8 bottles (caps 25 to 60 mm)
+#: the pinch's contacts lay 123.1 mm under the palm at 15.2 mm off the cap axis and 132.0 mm at 33.6 mm
+#: (0.48 mm/mm, Dec. 24); at one height for all, bottle 4's 60 mm cap was pinched 5.5 mm under its centre,
+#: below its skirt on the jar's rim, and its twists turned nothing.  The SDH2's pinch pads stay within 2 mm
+#: of one height from 17 to 42 mm (its model's pad sites, 142.0 to 143.7 mm).
 CAP_GRASP_HEIGHT_PER_RADIUS = {"barrett": 0.48, "sdh2": 0.0}
 #: The widest cap the height follows, m (the open pinch's fingertips stand 68 mm off the axis).
 CAP_MAX_RADIUS_M = 0.04
@@ -926,7 +926,9 @@ class DetectCap(_Asking):
         if self.params.grasp_height_m is not None or not (math.isfinite(diameter_m) and diameter_m > 0):
             return self.height
         slope = CAP_GRASP_HEIGHT_PER_RADIUS.get(self.embodiment.hand_kind, 0.0)
-        radius = min(diameter_m / 2, CAP_MAX_RADIUS_M)  # a wider "cap" is the bottle's body seen with it
+        # never lower than the reference cap's: 1.2 mm lower, bottle 3's 25 mm cap slid out of the pads in
+        # its first pull (1.5 N) and a finger then missed it (placed in 30 twists at the reference height)
+        radius = min(max(diameter_m / 2, CAP_REFERENCE_RADIUS_M), CAP_MAX_RADIUS_M)
         return self.height + slope * (radius - CAP_REFERENCE_RADIUS_M)
 
     def ask(self) -> concurrent.futures.Future:
