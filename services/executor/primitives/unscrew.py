@@ -428,9 +428,9 @@ class _Unscrew(Primitive):
         p = self.params
         hand = tick.hand
         if self._closed_empty(hand):
-            seen = self._empty_measure(hand)
             if p.reactive and self.descents < MAX_DESCENTS:
                 return self._descend(tick)
+            seen = self._empty_measure(hand)
             what = (f"contacts {seen['finger_distance_m'] * 1e3:.1f} mm apart < "
                     f"{p.finger_min_distance_m * 1e3:.1f} mm" if "finger_distance_m" in seen
                     else "fingers blocked without a contact")
