@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import threading
+import time
+
 import mujoco
 import numpy as np
 import pytest
 
+import services.arm.driver as driver_mod
 from common.cell import arm_device, build_cell
 from common.messages import (
     ArmHwState,
@@ -478,6 +482,36 @@ def test_twist_moves_the_hand_in_the_real_sim_world(torso, world, kin_right):
     assert angle < CLOSED_LOOP_DIRECTION_TOL_DEG
     expected = np.linalg.norm(velocity) * ticks * PERIOD_NS * 1e-9
     assert np.linalg.norm(moved) == pytest.approx(expected, rel=0.05)
+
+
+def test_commands_on_two_threads_apply_in_the_order_they_were_checked(kin_right, driver, monkeypatch):
+    """Zenoh runs each key's subscriber on its own thread: a twist of tick 10 whose build is under way
+    when the trajectory of tick 11 comes must not replace that trajectory once it is built."""
+    q = mid_q(kin_right)
+    driver.on_hw_state(hw_state(q, 10))
+    target = q.copy()
+    target[0] += 0.1
+    traj = JointTrajectoryCommand(stamp_ns=11 * PERIOD_NS, tick=11, waypoints=(tuple(target),), source="exec")
+    in_twist, go_on = threading.Event(), threading.Event()
+    real_floats = driver_mod._floats
+
+    def slow_floats(values, n, field):  # the twist's build stops half way, until told to go on
+        if field == "TwistCommand.twist":
+            in_twist.set()
+            go_on.wait(5.0)
+        return real_floats(values, n, field)
+
+    monkeypatch.setattr(driver_mod, "_floats", slow_floats)
+    twist = threading.Thread(target=driver.set_twist, args=(twist_cmd([0.0] * 6, tick=10, source="exec"),))
+    twist.start()
+    assert in_twist.wait(5.0)
+    trajectory = threading.Thread(target=driver.set_trajectory, args=(traj,))
+    trajectory.start()
+    time.sleep(0.2)  # without the lock, the trajectory is taken meanwhile and the twist then replaces it
+    go_on.set()
+    twist.join(5.0)
+    trajectory.join(5.0)
+    assert driver.on_hw_state(hw_state(q, 11)).mode == "trajectory"
 
 
 def test_a_late_command_does_not_override_a_newer_one(kin_right, driver):

@@ -262,15 +262,22 @@ class ArmDriver:
             return False
 
     def _accept(self, cmd, build) -> bool:
-        """Take ``cmd`` by ``build()``: False if it is stale (dropped) or refused (the arm holds)."""
-        if self._stale(cmd):
-            return False
-        try:
-            build()
-        except Refused as e:
-            self.refuse(str(e))
-            return False
-        return True
+        """Take ``cmd`` by ``build()``: False if it is stale (dropped) or refused (the arm holds).
+
+        The stale check and the build run under one lock: Zenoh calls each key's subscriber on its own
+        thread, so a twist checked before a newer trajectory could otherwise be built after it and
+        replace it (the unscrew's stop twist over the carry's trajectory: the arm stood until the
+        watchdog, twice in a full run).
+        """
+        with self._lock:
+            if self._stale(cmd):
+                return False
+            try:
+                build()
+            except Refused as e:
+                self.refuse(str(e))
+                return False
+            return True
 
     def _start_stream(self, mode: str) -> None:
         self._mode, self._trajectory = mode, None
