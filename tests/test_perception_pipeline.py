@@ -462,7 +462,8 @@ def test_held_bottle_cap_within_1cm(bottle):
     world, snap, _ = scene(f"held_bottle_{bottle}", 0)
     truth = cap_truth(world)
     pts, _ = P.snapshot_cloud(snap)
-    centre, approach, cap = P.find_cap(pts, truth + [0.0, 0.0, 0.04], 0.12)  # near: 4 cm above the cap
+    found = P.find_cap(pts, truth + [0.0, 0.0, 0.04], 0.12)  # near: 4 cm above the cap
+    centre, approach, cap = found.centre, found.approach, found.points
     assert np.hypot(*(centre[:2] - truth[:2])) < CAP_TOL_M
     assert abs(centre[2] - truth[2]) < CAP_TOL_M
     assert approach[:2] == pytest.approx(centre[:2].tolist()) and approach[2] >= centre[2]
@@ -472,7 +473,7 @@ def test_held_bottle_cap_within_1cm(bottle):
     top = m.geom(next(g for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER
                       and (m.body(m.geom_bodyid[g]).name or "").startswith("cap_")))
     diameter = 2 * float(top.size[0])  # the cap's top disc; the skirt's boxes end at its rim
-    assert abs(P.cap_diameter(cap) - diameter) < CAP_DIAMETER_TOL_M, (P.cap_diameter(cap), diameter)
+    assert abs(found.diameter_m - diameter) < CAP_DIAMETER_TOL_M, (found.diameter_m, diameter)
 
 
 def test_detect_is_deterministic_for_a_seed():

@@ -541,14 +541,17 @@ def detect(points: np.ndarray, pixels: np.ndarray, bounds_min: Sequence[float], 
     return seg, tuple(describe(seg.cluster(i)) for i in range(seg.n_clusters))
 
 
-def cap_diameter(cap: np.ndarray) -> float:
-    """The diameter (m) of a cap's footprint: the mean of its extents along the footprint's principal
-    axes (:func:`horizontal_frame`), from the cap's points (k, 3) m."""
-    return float(np.mean(horizontal_frame(cap)[3]))
+@dataclass(frozen=True)
+class FoundCap:
+    """A cap found in a cloud (:func:`find_cap`).  Lengths in m, base frame."""
+    centre: np.ndarray  # (3,) the middle of the cap's footprint and of its height
+    approach: tuple[float, ...]  # (7,) x y z qw qx qy qz: the top approach at the cap's top centre
+    points: np.ndarray  # (k, 3) the cap's points
+    diameter_m: float  # the mean of the footprint's extents along its principal axes
 
 
 def find_cap(points: np.ndarray, near: Sequence[float], radius_m: float,
-             depth_m: float = CAP_DEPTH_M) -> tuple[np.ndarray, tuple[float, ...], np.ndarray]:
+             depth_m: float = CAP_DEPTH_M) -> FoundCap:
     """The cap of the bottle whose top is near ``near``: the centroid of the top ``depth_m`` of it.
 
     The points within ``radius_m`` of ``near`` are clustered (DBSCAN); the cluster holding the highest
@@ -559,8 +562,7 @@ def find_cap(points: np.ndarray, near: Sequence[float], radius_m: float,
         near: (3,) m, a point near the bottle's top; radius_m: m, how far from it to look.
 
     Returns:
-        (centre (3,) m: the middle of the cap's footprint and of its height; the top approach (7,) at
-        the cap's top centre; the cap's points (k, 3)).
+        The cap: its centre, top approach, points and footprint diameter.
 
     Raises:
         PerceptionError: a bad ``near`` or ``radius_m``, or too few points to make a cap.
@@ -580,8 +582,8 @@ def find_cap(points: np.ndarray, near: Sequence[float], radius_m: float,
     cap = body[body[:, 2] >= body[:, 2].max() - depth_m]
     if len(cap) < MIN_CAP_POINTS:
         raise PerceptionError(f"cap: {len(cap)} points in the top {depth_m} m of the object, too few")
-    centre_xy, _, minor, _ = horizontal_frame(cap)
+    centre_xy, _, minor, width = horizontal_frame(cap)
     top_z = float(cap[:, 2].max())
     cap_centre = np.array([centre_xy[0], centre_xy[1], (top_z + float(cap[:, 2].min())) / 2])
     approach = top_approaches(np.array([centre_xy[0], centre_xy[1], top_z]), minor)[0]
-    return cap_centre, approach, cap
+    return FoundCap(centre=cap_centre, approach=approach, points=cap, diameter_m=float(np.mean(width)))

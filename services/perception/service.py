@@ -179,16 +179,16 @@ class Looker:
             return CapReply(stamp_ns=0, found=False, error=str(e)), None
         try:
             pts, pix = P.snapshot_cloud(snap)
-            centre, approach, cap_pts = P.find_cap(pts, req.near, req.radius_m)
+            cap = P.find_cap(pts, req.near, req.radius_m)
         except P.PerceptionError as e:
             return (CapReply(stamp_ns=snap.stamp_ns, found=False, error=str(e)),
                     partial(annotate, snap, caption=f"cap: {e}"))
-        diameter = P.cap_diameter(cap_pts)
-        out = CapReply(stamp_ns=snap.stamp_ns, found=True, centre=tuple(centre.tolist()), approach=approach,
-                       diameter_m=diameter)
-        caption = f"cap at {np.round(centre, 3).tolist()}, {diameter * 1e3:.0f} mm ({len(cap_pts)} points)"
-        return out, partial(annotate, snap, caption=caption, approaches=[(centre, approach)],
-                            highlight=cap_pts)
+        out = CapReply(stamp_ns=snap.stamp_ns, found=True, centre=tuple(cap.centre.tolist()),
+                       approach=cap.approach, diameter_m=cap.diameter_m)
+        caption = (f"cap at {np.round(cap.centre, 3).tolist()}, {cap.diameter_m * 1e3:.0f} mm "
+                   f"({len(cap.points)} points)")
+        return out, partial(annotate, snap, caption=caption, approaches=[(cap.centre, cap.approach)],
+                            highlight=cap.points)
 
 
 
