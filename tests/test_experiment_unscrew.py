@@ -5,11 +5,14 @@ from __future__ import annotations
 
 import collections
 
+import numpy as np
 import pytest
 
+from common.geometry import down_rotation, quat_to_rot, rot_to_quat
 from common.messages import CapTruth, ObjectTruth, TruthState
+from services.executor.primitives.transport import TransportParams
 from services.experiment import protocol, results
-from services.experiment.trial import cap_state, unscrew_verdict
+from services.experiment.trial import CAP_LIFT_M, CAP_PLACE_M, cap_away_params, cap_state, unscrew_verdict
 
 TABLE_Z_M = 0.75
 PLACE_M = (0.45, -0.20, 0.95)
@@ -67,6 +70,22 @@ def _record(condition: str, bottle: str, index: int, outcome: str, time_s: float
     return results.record(t, 0, {"outcome": outcome, "success": outcome == "cap_placed",
                                  "metrics": {"time_s": time_s, "twist_moves": moves, "wall_s": 60.0,
                                              "sim_s": 45.0}, "trace": f"traces/{t.file_stem()}.mcap"}, 1)
+
+
+def test_the_freed_cap_goes_straight_up_before_the_planned_carry():
+    """The carry's first leg lifts the cap straight up from where the unscrew left the hand (the on-line
+    controller: the planned joint path dips as it swings), the hand down at the yaw it holds the cap."""
+    hand_down = down_rotation(0.4)
+    pose = (0.53, 0.06, 1.11, *rot_to_quat(hand_down).tolist())
+    p = TransportParams(**cap_away_params(pose))
+    p.validate()
+    lift, target = np.array(p.waypoints[0]), np.array(p.target)
+    np.testing.assert_allclose(lift[:3], [0.53, 0.06, 1.11 + CAP_LIFT_M], atol=1e-12)
+    np.testing.assert_allclose(target[:3], CAP_PLACE_M, atol=1e-12)
+    assert p.online_legs == 1 and len(p.waypoints) == 1
+    for q in (lift[3:], target[3:]):  # the hand points down, at the held yaw
+        np.testing.assert_allclose(quat_to_rot(q)[:, 2], [0, 0, -1], atol=1e-9)
+        assert float(quat_to_rot(q)[:, 0] @ hand_down[:, 0]) == pytest.approx(1.0, abs=1e-9)
 
 
 def test_the_report_puts_tables_3_4_and_3_5_beside_the_chapters_and_draws_fig_3_20_to_3_23(tmp_path):

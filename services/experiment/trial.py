@@ -33,6 +33,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -95,6 +96,10 @@ CAP_RADIUS_M = 0.05
 #: Where the cap goes (m, base frame): over the table's right half, well away from the held bottle on the
 #: left half; ``place`` comes down from there (plans/unscrew_bottle.yaml's cap_place_approach).
 CAP_PLACE_M = (0.45, -0.20, 0.95)
+#: The carry first lifts the freed cap this much straight up (m, the on-line controller): the planned
+#: joint path to CAP_PLACE_M dips as it swings, and from the unscrew's 4 cm pull it dipped 28 mm and
+#: knocked the cap against the bottle's neck at 40-49 N (bottle 2/01, both conditions, d02c507).
+CAP_LIFT_M = 0.06
 #: Wall seconds for one node of the empty_box plan.
 NODE_WALL_S = 900.0
 #: The perceived object as the planner's obstacle on the way to the waypoint over it: its footprint's
@@ -355,6 +360,14 @@ def cap_state(truth: TruthState) -> dict[str, Any]:
     return {"free": bool(cap.free), "rise_m": float(cap.rise_m),
             "away_m": math.dist(body.pose[:2], bottle.pose[:2]), "xyz_m": [float(v) for v in body.pose[:3]],
             "turned_rad": float(cap.angle_rad)}
+
+
+def cap_away_params(ee_pose: Sequence[float]) -> dict:
+    """The carry of a freed cap from the hand pose ``ee_pose`` (7,) m, wxyz: straight up CAP_LIFT_M,
+    then to CAP_PLACE_M, the hand pointing down at the yaw it holds the cap with."""
+    quat = rot_to_quat(down_rotation(yaw_of(ee_pose[3:]))).tolist()
+    lift = [ee_pose[0], ee_pose[1], ee_pose[2] + CAP_LIFT_M, *quat]
+    return {"target": [*CAP_PLACE_M, *quat], "waypoints": [lift], "online_legs": 1}
 
 
 def unscrew_verdict(after_turn: dict[str, Any], at_end: dict[str, Any], place_xy, table_z: float
@@ -622,9 +635,8 @@ class TrialRunner:
                         "correction_m": float(out.get("correction_m", 0.0))})
         after_turn = cap_state(self.observer.wait_truth_after(self.observer.state().stamp_ns, abort))
         if turn.event == "success":
-            rot = down_rotation(yaw_of(self.observer.state().ee_pose[3:]))  # the cap carried as it is held
-            target = [*CAP_PLACE_M, *rot_to_quat(rot).tolist()]
-            away = step("cap_away", self._run(abort, "transport", target=target, timeout_s=TRANSPORT_S))
+            away = step("cap_away", self._run(abort, "transport", timeout_s=TRANSPORT_S,
+                                              **cap_away_params(self.observer.state().ee_pose)))
             if away.event == "success":
                 step("put_cap", self._run(abort, "place", timeout_s=PLACE_S))
         self._let_go(abort, steps)
