@@ -260,6 +260,26 @@ def test_the_recentring_records_pinches_at_one_height_only():
     assert len(prim._contacts) == 1
 
 
+@pytest.mark.parametrize("reactive", [True, False])
+def test_the_reactive_twist_turns_about_the_pinchs_contact_midpoint(reactive):
+    """The pads met the cap 12 mm across hand y from the fingers' middle: the reactive twist's axis goes
+    through the contacts' midpoint, the plain one's through the fingers' middle; neither moves along it."""
+    cell = InProcessCell("empty")
+    tick = cell.tick_of("right")
+    prim = UnscrewBarrett(UnscrewParams(reactive=reactive), CommonParams(), cell.embodiment("right"))
+    prim.initialise(tick)
+    prim._enter("tare", tick)
+    pinched = _touching(tick, {"f1": (0.0, 0.032, 0.125), "f2": (0.0, -0.008, 0.125)})
+    prim.update(pinched)
+    prim.update(_later(pinched, 100))
+    assert prim.phase == "twist"
+    pos, rot = np.array(tick.arm.ee_pose[:3]), quat_to_rot(tick.arm.ee_pose[3:])
+    middle = pos + rot @ prim.centre_hand
+    contacts = pos + rot @ np.array([0.0, 0.012, 0.125])
+    across = (contacts - middle) - np.dot(contacts - middle, rot[:, 2]) * rot[:, 2]
+    np.testing.assert_allclose(prim.pivot, middle + across if reactive else middle, atol=1e-12)
+
+
 def _pull_from(prim, tick) -> None:
     """``prim`` in its pull from ``tick``'s pose, as the twist's end leaves it (squeeze held)."""
     prim.pull_start, prim.pull_rot = np.array(tick.arm.ee_pose[:3]), quat_to_rot(tick.arm.ee_pose[3:])

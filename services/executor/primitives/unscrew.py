@@ -13,7 +13,8 @@ initial pose is where they met it, backed off 2 mm.  Each cycle:
   hand driver's ``force`` mode until every grasping fingertip presses FINGER_GRASPING_FORCE, judged
   from the taxels (``FingerState.force_n``);
 * ``twist``: the hand turns by TWIST_ANGLE about the axis through the middle of the grasping
-  fingers, parallel to hand z (the twist centre of Fig. 3.13), the fingers still in ``force`` mode so
+  fingers (when reactive, through the pinch's contact midpoint), parallel to hand z (the twist centre of
+  Fig. 3.13), the fingers still in ``force`` mode so
   that they keep closing when the contact is lost; it ends early on UNSCREW_TORQUE_LIMIT (wrist
   torque about hand z) or when the fingers are closer than FINGER_MIN_DISTANCE (closed on nothing);
 * ``pull``: the fingers hold their squeeze (the hand driver's ``stop``: a finger in contact keeps its
@@ -469,11 +470,26 @@ class _Unscrew(Primitive):
         pos, rot = np.asarray(tick.arm.ee_pose[:3]), quat_to_rot(tick.arm.ee_pose[3:])
         self.twist_pos0, self.twist_rot0 = pos, rot
         self.twist_axis = self.twist_sign * rot[:, 2]
-        self.pivot = pos + rot @ self.centre_hand
+        self.pivot = self._twist_centre(pos, rot)
         self.twist_moves += 1
         self._wrench = None
         self._enter("twist", tick)
         return Commands(twist=(0.0,) * 6, tare=True)
+
+    def _twist_centre(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        """A point (3,) m, base frame, of the twist's axis: the middle of the grasping fingers, or, when
+        reactive, the pinch's averaged contact midpoint (at most ``max_correction_m`` across from it).
+
+        The fingers close each until it meets the cap, so with the hand off the cap's axis the cap sits
+        between the pads, not at the fingers' middle: a twist about that middle swings the cap on its
+        thread (the noise's hand 19 mm off bottle 2's axis: up to 59 N, where twists on the axis reach
+        10 N)."""
+        middle = pos + rot @ self.centre_hand
+        if not self.params.reactive or not self._contacts:
+            return middle
+        off = np.mean(self._contacts, axis=0) - middle
+        axis = rot[:, 2]
+        return middle + clip_norm(off - np.dot(off, axis) * axis, self.params.max_correction_m)
 
     def _twist_target(self, angle: float) -> tuple[np.ndarray, np.ndarray]:
         rot = axis_angle(self.twist_axis, angle) @ self.twist_rot0
