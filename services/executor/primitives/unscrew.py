@@ -487,9 +487,11 @@ class _Unscrew(Primitive):
         middle = pos + rot @ self.centre_hand
         if not self.params.reactive or not self._contacts:
             return middle
-        off = np.mean(self._contacts, axis=0) - middle
-        axis = rot[:, 2]
-        return middle + clip_norm(off - np.dot(off, axis) * axis, self.params.max_correction_m)
+        return middle + self._correction(np.mean(self._contacts, axis=0) - middle, rot[:, 2])
+
+    def _correction(self, off: np.ndarray, axis: np.ndarray) -> np.ndarray:
+        """The part (3,) m of ``off`` across the cap ``axis`` (3,, unit), at most ``max_correction_m``."""
+        return clip_norm(off - np.dot(off, axis) * axis, self.params.max_correction_m)
 
     def _twist_target(self, angle: float) -> tuple[np.ndarray, np.ndarray]:
         rot = axis_angle(self.twist_axis, angle) @ self.twist_rot0
@@ -594,10 +596,7 @@ class _Unscrew(Primitive):
         if not self.params.reactive or not self._contacts:
             return
         mean = np.mean(self._contacts, axis=0)
-        fingers = self.home_pos + self.home_rot @ self.centre_hand
-        axis = self.home_rot[:, 2]
-        off = mean - fingers
-        off = clip_norm(off - np.dot(off, axis) * axis, self.params.max_correction_m)
+        off = self._correction(mean - (self.home_pos + self.home_rot @ self.centre_hand), self.home_rot[:, 2])
         if float(np.linalg.norm(off)) > 5e-4:
             self.home_pos = self.home_pos + off
             self.correction_total = self.correction_total + off
