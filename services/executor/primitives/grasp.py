@@ -405,8 +405,8 @@ class Grasp(Primitive):
         self.align_sign = 0.0  # +1: the contact is on the hand's +x side (T_y > 0)
         self.align_step = p.align_step_m  # m, halved at each reversal
         self.align_from = np.zeros(3)
-        # the off-centre touches: (hand position m, its height m, lever m)
-        self.touches: list[tuple[np.ndarray, float, float]] = []
+        # the off-centre touches: (base-frame hand position (3,) m, lever m)
+        self.touches: list[tuple[np.ndarray, float]] = []
         self.on_support = False  # the walk was after a support under one fingertip: no more alignment
         self.regain: list[np.ndarray] = []  # base-frame waypoints back to where the support was met, m
         self.touch_peak: tuple[float, float, float] | None = None  # (|F| N, Fz N, Ty N m)
@@ -602,14 +602,15 @@ class Grasp(Primitive):
         """
         pos = np.array(tick.arm.ee_pose[:3])
         d = self._base_direction(tick)
-        self.touches.append((pos, float(pos[2]), lever))  # the support is level: its height is base z
+        self.touches.append((pos, lever))
         tilt = math.acos(float(np.clip(-d[2], -1.0, 1.0)))
         run = self.touches[-SUPPORT_TOUCHES:]
         if tilt < SUPPORT_TILT_RAD or len(run) < SUPPORT_TOUCHES:
             return False
-        for (p0, z0, l0), (p1, z1, l1) in zip(run, run[1:], strict=False):
+        for (p0, l0), (p1, l1) in zip(run, run[1:], strict=False):
             moved = float(np.linalg.norm(_across(p1 - p0, d)))
-            same_side, same_height = l0 * l1 > 0.0, abs(z1 - z0) <= SUPPORT_HEIGHT_TOL_M
+            # the support is level: its height is the base frame's z
+            same_side, same_height = l0 * l1 > 0.0, abs(p1[2] - p0[2]) <= SUPPORT_HEIGHT_TOL_M
             if moved < 0.5 * self.params.align_min_step_m or not (same_side and same_height) \
                     or abs(l1 - l0) > SUPPORT_LEVER_FRACTION * moved:
                 return False
@@ -625,19 +626,28 @@ class Grasp(Primitive):
         """Back to where the support was first met along :attr:`regain` (up, then across), closed on the
         measured position like the finger-lost shift; then the approach resumes there, with no more
         alignment."""
-        pos, rot = pose_parts(tick.arm.ee_pose)
-        e = self.regain[0] - pos
-        blocked = float(np.linalg.norm(w[:3])) >= self.params.shift_force_limit_n
-        if blocked or self._in_phase_s(tick) > 2 * ALIGN_MAX_S:
+        pos = pose_parts(tick.arm.ee_pose)[0]
+        if self._blocked_n(w) is not None or self._in_phase_s(tick) > 2 * ALIGN_MAX_S:
             self.measurements["regain_blocked"] = 1.0
             return self._start_sliding(tick)
-        if float(np.linalg.norm(e)) < SHIFT_TOL_M:
+        if float(np.linalg.norm(self.regain[0] - pos)) < SHIFT_TOL_M:
             self.regain.pop(0)
             if not self.regain:
                 self.origin = pos
                 return self._enter(tick, "approach", STOP)
-            e = self.regain[0] - pos
-        v = LINE_GAIN * e
+        return self._servo_to(tick, self.regain[0])
+
+    def _blocked_n(self, w: np.ndarray) -> float | None:
+        """The wrist force, N, when it reaches ``shift_force_limit_n``, else None: a velocity-servoed arm
+        pushing on an obstacle builds force without bound, so a move to a target stops there."""
+        force = float(np.linalg.norm(w[:3]))
+        return force if force >= self.params.shift_force_limit_n else None
+
+    def _servo_to(self, tick: Tick, target: np.ndarray) -> Commands:
+        """Hand velocity toward a base-frame ``target`` (3,) m, closed on the measured position:
+        LINE_GAIN times the error, capped at 4x the correction velocity, ramped, in the hand frame."""
+        pos, rot = pose_parts(tick.arm.ee_pose)
+        v = LINE_GAIN * (target - pos)
         v *= min(1.0, 4 * self.params.correction_velocity_m_s / max(float(np.linalg.norm(v)), 1e-9))
         return self.ramp(rot.T @ v)
 
@@ -715,18 +725,14 @@ class Grasp(Primitive):
         pos, rot = pose_parts(tick.arm.ee_pose)
         if self.shift_target is None:
             self.shift_target = pos + rot @ self.shift_left
-        e = self.shift_target - pos
-        # a velocity-servoed arm pushing on an obstacle builds force without bound
-        force = float(np.linalg.norm(w[:3]))
-        blocked = force >= self.params.shift_force_limit_n
-        if blocked:
+        force = self._blocked_n(w)
+        if force is not None:
             self.measurements["shift_blocked_n"] = force
-        if blocked or float(np.linalg.norm(e)) < SHIFT_TOL_M or self._in_phase_s(tick) > ALIGN_MAX_S:
+        arrived = float(np.linalg.norm(self.shift_target - pos)) < SHIFT_TOL_M
+        if force is not None or arrived or self._in_phase_s(tick) > ALIGN_MAX_S:
             self.shift_target = None
             return self._start_sliding(tick)
-        v = LINE_GAIN * e
-        v *= min(1.0, 4 * self.params.correction_velocity_m_s / max(float(np.linalg.norm(v)), 1e-9))
-        return self.ramp(rot.T @ v)
+        return self._servo_to(tick, self.shift_target)
 
     def _force(self, tick: Tick, w: np.ndarray) -> Commands:
         if self._in_phase_s(tick) >= self.params.force_time_s:
