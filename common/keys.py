@@ -45,6 +45,19 @@ def cell(c: str) -> str:
     return f"{ROOT}/{c}"
 
 
+#: The first chunk after ``mp/{c}/`` of every key above and below: the groups of a cell's key space.
+GROUPS = ("alive", "clock", "hw", "sim", "truth", "arm", "hand", "lockstep", "executor", "perception",
+          "broker", "vocabulary")
+
+
+def group(c: str, name: str) -> str:
+    """Everything of one of a cell's :data:`GROUPS`, e.g. ``mp/cell0/arm/**`` (``clock/**`` is ``clock``
+    too: ``**`` matches no chunk as well)."""
+    if name not in GROUPS:
+        raise ValueError(f"no key group {name!r} (the groups: {', '.join(GROUPS)})")
+    return f"{cell(c)}/{name}/**"
+
+
 def everything(c: str | None = None) -> str:
     """Everything of a cell, or of every cell when ``c`` is None."""
     return f"{ROOT}/{c}/**" if c else f"{ROOT}/**"

@@ -122,8 +122,16 @@ RECORDER_STOP_S = 30.0
 #: Wall seconds for a fresh state or truth sample.
 STATE_WAIT_S = 120.0
 #: The recorder leaves out the lockstep acks, the device level and the clock: the driver states carry the
-#: same motion at the same rate, at a fraction of the file.
-TRACE_EXCLUDES = ("lockstep/**", "hw/**", "clock")
+#: same motion at the same rate, at a fraction of the file.  It subscribes to the other groups rather than to
+#: everything less these (``--exclude``): Zenoh would still deliver the 4 in 5 samples it drops, and that
+#: delivery was most of its CPU (the liveliness tokens, ``alive``, it records by a subscriber of their own).
+TRACE_LEFT_OUT = ("lockstep", "hw", "clock", "alive")
+
+
+def trace_topics(cell: str) -> list[str]:
+    """The key expressions a trial's recorder subscribes to: every group of the cell's key space but
+    :data:`TRACE_LEFT_OUT`."""
+    return [keys.group(cell, g) for g in keys.GROUPS if g not in TRACE_LEFT_OUT]
 #: The outcomes that are a success: the grasp's, and the whole unscrew task's.
 SUCCESSES = ("stable", "cap_placed", "emptied")
 #: Arm states kept for the verdict (at 250 Hz: over a minute of sim time).
@@ -155,10 +163,9 @@ class TrialRecorder:
         self.tmp_dir = traces / f".{stem}"
         self.tmp_dir.mkdir(parents=True, exist_ok=True)
         self._log = open(log, "ab")  # noqa: SIM115 -- closed in stop()
-        excludes = [f"{keys.cell(cell)}/{e}" for e in TRACE_EXCLUDES]
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "services.recorder", "--output-dir", str(self.tmp_dir), "--scenario",
-             scenario, "--seed", str(seed), "--exclude", *excludes],
+             scenario, "--seed", str(seed), "--topics", *trace_topics(cell)],
             cwd=ROOT, env=child_env({"MP_CELL": cell, "MP_CONNECT": endpoint}),
             stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True)
         with TrialRecorder._live_lock:

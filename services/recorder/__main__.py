@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import socket
 import subprocess
 import sys
@@ -154,8 +155,10 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         stats = recorder.close()
     failed = failed or recorder.error is not None
-    log.info("%s: %d messages on %d topics, %d raw, %d dropped, %d excluded%s", path, stats.total,
-             len(stats.written), stats.raw, stats.dropped, stats.excluded, " (FAILED)" if failed else "")
+    use = resource.getrusage(resource.RUSAGE_SELF)  # the recorder's own share of the machine
+    log.info("%s: %d messages on %d topics, %d raw, %d dropped, %d excluded; %.1f s CPU (%.1f user, %.1f "
+             "system)%s", path, stats.total, len(stats.written), stats.raw, stats.dropped, stats.excluded,
+             use.ru_utime + use.ru_stime, use.ru_utime, use.ru_stime, " (FAILED)" if failed else "")
     return 1 if failed else 0
 
 
