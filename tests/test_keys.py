@@ -57,7 +57,8 @@ def test_the_trace_records_the_driver_level_and_leaves_out_the_device_level():
         return any(_under(key, t) for t in topics)
 
     for key in (keys.arm_state(CELL, "left"), keys.hand_state(CELL, "right"),
-                keys.arm_cmd(CELL, "right", "twist"), keys.executor_result(CELL, "right"), keys.truth(CELL, "state"), keys.sim_event(CELL),
+                keys.arm_cmd(CELL, "right", "twist"), keys.executor_result(CELL, "right"),
+                keys.truth(CELL, "state"), keys.sim_event(CELL),
                 keys.perception_annotated(CELL), keys.broker_event(CELL)):
         assert recorded(key), key
     for key in (keys.hw_arm_state(CELL, "right"), keys.hw_hand_cmd(CELL, "left"), keys.clock(CELL),
