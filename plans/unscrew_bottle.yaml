@@ -13,6 +13,7 @@ inputs:
   turner_ready: {type: pose, doc: "turner hand pose above where the cap is expected, the fingers clear of the holder's hand, at the yaw of the cap grasp"}
   cap_near: {type: position, doc: "where the cap is expected at the vantage (base frame, m)"}
   cap_yaw: {type: number, default: 2.094, doc: "yaw of the turner's hand x at the cap (rad)"}
+  cap_lift: {type: list, doc: "turner hand poses the freed cap is lifted to straight up from the unscrew, before the planned carry to the table: one pose a few cm over the cap (e.g. turner_ready)"}
   cap_place_approach: {type: pose, doc: "turner hand pose above where the cap goes on the table"}
 outcomes: [success, failure]
 start: to_bottle
@@ -61,7 +62,10 @@ nodes:
   - id: cap_away
     primitive: transport
     role: turner
-    params: {target: $inputs.cap_place_approach}
+    # up to over the cap first, straight (the on-line controller), then plan: the
+    # planner models no held cap, and a joint path that dips as it swings knocks the freed cap's skirt on
+    # the bottle's neck (the unscrew experiment's bottle 2: 40-49 N, Dec. 24)
+    params: {target: $inputs.cap_place_approach, waypoints: $inputs.cap_lift, online_legs: 1}
     on: {success: put_cap, default: failure}
   - id: put_cap
     primitive: place

@@ -179,7 +179,7 @@ def plan_inputs() -> dict[str, Any]:
     return {"bottle_approach": pose(at_bottle - GRASP_TRAVEL_M * rot[:, 2], rot),
             "vantage": pose(VANTAGE_M, rot), "turner_ready": pose(TURNER_READY_M, down),
             "cap_near": list(CAP_NEAR_M), "cap_yaw": CAP_YAW_RAD,
-            "cap_place_approach": pose(CAP_PLACE_M, down)}
+            "cap_lift": [pose(TURNER_READY_M, down)], "cap_place_approach": pose(CAP_PLACE_M, down)}
 
 
 # ------------------------------------------------------------------ judging (truth)
