@@ -334,6 +334,24 @@ def test_torso_velocity_command_and_static_wrist_load():
     np.testing.assert_allclose(rot @ np.array(st.force), [0, 0, -left.load_mass * GRAVITY], atol=FORCE_TOL_N)
 
 
+def test_torso_watchdog_stops_one_arm_and_leaves_the_other_moving():
+    """The arms' references are one vector stepped at once: one arm's watchdog zeroes its part only."""
+    world = World(cell="torso", scenario="empty")
+    qd = np.full(ARM_DOF, 0.1)
+    world.apply_arm(arm_cmd(world, qd, "left"))  # one command, then silence
+    homes = {s: world.arm_reference(s) for s in ("right", "left")}
+    ticks = 60  # 120 ms: past the 50 ms watchdog
+    drive(world, qd, ticks, "right")
+    assert world.watchdog_tripped["left"] and not world.watchdog_tripped["right"]
+    t = ticks * world.control_period_ns * 1e-9
+    np.testing.assert_allclose(world.arm_reference("right"), homes["right"] + qd * t, atol=REF_TOL_RAD)
+    moved_left = world.arm_reference("left") - homes["left"]
+    assert np.all(moved_left > qd * 0.049) and np.all(moved_left <= qd * 0.0511)
+    world.reset()  # home again, velocities zero
+    world.step_tick()
+    np.testing.assert_array_equal(world.arm_reference("right"), homes["right"])
+
+
 def test_scenario_objects_are_drawn_from_the_seed():
     pytest.importorskip("common.scenario")
     a = World(cell="torso", scenario="clear_table", seed=1)

@@ -72,6 +72,59 @@ def _names(model: mujoco.MjModel, kind: mujoco.mjtObj, count: int) -> list[str]:
     return [mujoco.mj_id2name(model, kind, i) or "" for i in range(count)]
 
 
+def _index(ids: np.ndarray) -> np.ndarray | slice:
+    """``ids`` (n,) int as a slice when they are consecutive (a slice reads and writes much faster)."""
+    ids = np.asarray(ids, dtype=int)
+    if len(ids) and np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids))):
+        return slice(int(ids[0]), int(ids[0]) + len(ids))
+    return ids
+
+
+class _ArmControls:
+    """Every arm's position reference and velocity command as one vector, stepped at once.
+
+    A physics step runs this at 1 kHz: per arm and with ``np.clip`` and index arrays it took about 100 us of
+    the step's 550 (the torso's two arms, Dec. 24); as one vector op on slices, a few.
+
+    Args:
+        arms: the arms, in the order of the per-side views.
+        timestep_s: the physics step, s.
+    """
+
+    def __init__(self, arms: tuple[ArmIO, ...], timestep_s: float):
+        self.sides = tuple(a.side for a in arms)
+        cat = (lambda f: np.concatenate([f(a) for a in arms])) if arms else (lambda f: np.zeros(0))
+        self.act = _index(cat(lambda a: a.act_ids))
+        self.dof = _index(cat(lambda a: a.dof_adr))
+        self.q_min, self.q_max = cat(lambda a: a.q_min), cat(lambda a: a.q_max)
+        self.kv_over_kp = cat(lambda a: a.kv_over_kp)
+        self.home_q = cat(lambda a: a.home_q)
+        self.dt = timestep_s
+        self.q_ref = self.home_q.copy()
+        self.qd = np.zeros_like(self.home_q)
+        self._old = np.zeros_like(self.home_q)
+
+    def home(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """References at home, velocities zero; per side, views (7,) of the reference and of the velocity."""
+        self.q_ref[:] = self.home_q
+        self.qd[:] = 0.0
+        n = ARM_DOF
+        return ({s: self.q_ref[i * n:(i + 1) * n] for i, s in enumerate(self.sides)},
+                {s: self.qd[i * n:(i + 1) * n] for i, s in enumerate(self.sides)})
+
+    def step(self, d: mujoco.MjData) -> None:
+        """Integrate the velocities into the references (within the joint limits) and set the controls."""
+        old, ref = self._old, self.q_ref
+        old[:] = ref
+        ref += self.qd * self.dt
+        np.maximum(ref, self.q_min, out=ref)
+        np.minimum(ref, self.q_max, out=ref)
+        # A position actuator's damping (-kv qd) would make the joint lag the moving reference by
+        # kv/kp * qd; leading the reference by that much turns it into a PD on (ref, qd_ref).
+        d.ctrl[self.act] = ref + self.kv_over_kp * (ref - old) / self.dt  # the old order: bit for bit
+        d.qfrc_applied[self.dof] = d.qfrc_bias[self.dof]
+
+
 @dataclasses.dataclass(frozen=True)
 class ArmIO:
     """Indices of one arm in an MjModel.
@@ -277,20 +330,19 @@ class World:
         self._default_forcerange = model.actuator_forcerange.copy()
         self._default_forcelimited = model.actuator_forcelimited.copy()
         self._use_step12 = model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4
+        self._controls = _ArmControls(tuple(self._arm_io.values()), model.opt.timestep)
         self._go_home()
 
     def _go_home(self) -> None:
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        self._qd_cmd: dict[str, np.ndarray] = {}
         self._last_cmd_ns: dict[str, int] = {}
-        self._q_ref: dict[str, np.ndarray] = {}
         self.watchdog_tripped: dict[str, bool] = {s: False for s in self._arm_io}
-        for side, arm in self._arm_io.items():
+        # per side, views into the controls' arrays of every arm (one vector step for all, every physics step)
+        self._q_ref, self._qd_cmd = self._controls.home()
+        for arm in self._arm_io.values():
             d.qpos[arm.qpos_adr] = arm.home_q
             d.ctrl[arm.act_ids] = arm.home_q
-            self._q_ref[side] = arm.home_q.copy()
-            self._qd_cmd[side] = np.zeros(ARM_DOF)
         for hand in self._hand_io.values():
             # hold the hand where the model puts it: references at the current joint positions
             for aid in hand.act_ids:
@@ -407,7 +459,7 @@ class World:
             raise CommandError(f"arm {cmd.side}: qd has {len(cmd.qd)} values, expected {ARM_DOF}")
         qd = _finite(cmd.qd, f"arm {cmd.side}: qd")
         clipped = np.clip(qd, -arm.vel_limits, arm.vel_limits)
-        self._qd_cmd[cmd.side] = clipped
+        self._qd_cmd[cmd.side][:] = clipped
         self._last_cmd_ns[cmd.side] = self.stamp_ns
         self.watchdog_tripped[cmd.side] = False
         return bool(np.any(clipped != qd))
@@ -443,25 +495,17 @@ class World:
 
     # -------------------------------------------------- stepping
 
-    def _arm_velocity(self, side: str) -> np.ndarray:
-        last = self._last_cmd_ns.get(side)
-        if last is not None and self.stamp_ns - last > self.watchdog_ns:
-            if not self.watchdog_tripped[side]:
+    def _check_watchdog(self) -> None:
+        """Zero the velocity of an arm whose last command is older than the watchdog."""
+        now = self.stamp_ns
+        for side, last in self._last_cmd_ns.items():
+            if now - last > self.watchdog_ns and not self.watchdog_tripped[side]:
                 self.watchdog_tripped[side] = True
-                self._qd_cmd[side] = np.zeros(ARM_DOF)
-        return self._qd_cmd[side]
+                self._qd_cmd[side][:] = 0.0
 
     def _set_arm_controls(self) -> None:
-        dt = self.model.opt.timestep
-        d = self.data
-        for side, arm in self._arm_io.items():
-            old = self._q_ref[side]
-            ref = np.clip(old + self._arm_velocity(side) * dt, arm.q_min, arm.q_max)
-            self._q_ref[side] = ref
-            # A position actuator's damping (-kv qd) would make the joint lag the moving reference by
-            # kv/kp * qd; leading the reference by that much turns it into a PD on (ref, qd_ref).
-            d.ctrl[arm.act_ids] = ref + arm.kv_over_kp * (ref - old) / dt
-            d.qfrc_applied[arm.dof_adr] = d.qfrc_bias[arm.dof_adr]
+        self._check_watchdog()
+        self._controls.step(self.data)
 
     def physics_step(self) -> None:
         """One physics step: arm references and gravity feed-forward, then MuJoCo, then the caps."""
