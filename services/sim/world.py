@@ -83,8 +83,8 @@ def _index(ids: np.ndarray) -> np.ndarray | slice:
 class _ArmControls:
     """Every arm's position reference and velocity command as one vector, stepped at once.
 
-    A physics step runs this at 1 kHz: per arm and with ``np.clip`` and index arrays it took about 100 us of
-    the step's 550 (the torso's two arms, Dec. 24); as one vector op on slices, a few.
+    A physics step runs this at 1 kHz: per arm, with ``np.clip`` and index arrays, it took 111 us of the step's
+    540 (CPU, the torso's two arms on a loaded machine, Dec. 24); as one vector op, 27 us.
 
     Args:
         arms: the arms, in the order of the per-side views.
@@ -121,7 +121,7 @@ class _ArmControls:
         np.minimum(ref, self.q_max, out=ref)
         # A position actuator's damping (-kv qd) would make the joint lag the moving reference by
         # kv/kp * qd; leading the reference by that much turns it into a PD on (ref, qd_ref).
-        d.ctrl[self.act] = ref + self.kv_over_kp * (ref - old) / self.dt  # the old order: bit for bit
+        d.ctrl[self.act] = ref + self.kv_over_kp * (ref - old) / self.dt
         d.qfrc_applied[self.dof] = d.qfrc_bias[self.dof]
 
 
