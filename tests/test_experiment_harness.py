@@ -415,7 +415,7 @@ def test_resume_keeps_the_recorded_trials_and_runs_the_rest_and_the_errors(tmp_p
     assert [r["id"] for r in kept] == [first[0].id]
     assert sorted(t.id for t in left) == sorted(t.id for t in wider if t.id != first[0].id)
     assert header["planned"] == 4 and header["started"] == "2026-12-18T00:00:00Z"
-    assert [(p["commit"], p["trials"]) for p in header["parts"]] == [("aaa", 1), ("bbb", 3)]
+    assert [(p["commit"], p["trials"]) for p in header["parts"]] == [("aaa", 1), ("bbb", 0)]
     lock, ran = threading.Lock(), []
     h = Harness(left, [FakeCell("exp0")], lambda c: FakeRunner(c, {}, lock, ran), None, tmp_path, header, 0,
                 Progress(len(left), out=io.StringIO(), tty=False), say=lambda _t: None, records=kept)
@@ -427,6 +427,33 @@ def test_resume_keeps_the_recorded_trials_and_runs_the_rest_and_the_errors(tmp_p
     assert saved["wall_s"] >= doc["wall_s"] and "wall_s_before" not in saved
     report = results.render_report(saved)
     assert "Made in 2 parts" in report and "`aaa`" in report and "`bbb`" in report
+    assert [p["trials"] for p in saved["parts"]] == [1, 3]  # each part: the trials it ran
+
+
+def test_a_part_stopped_short_counts_the_trials_it_ran_and_the_next_part_corrects_an_old_count(tmp_path):
+    from services.experiment.cli import resume
+
+    ts = protocol.trials("grasp", 1, 0, ("ball", "mug", "tape"), ("robust",))
+    _first_part(tmp_path, ts[:1], {})
+    args = ResumeArgs()
+    args.output = tmp_path
+    header = {"experiment": "grasp", "run_seed": 0, "command": "mp experiment grasp --resume", "commit": "bbb",
+              "started": "2026-12-19T00:00:00Z", "planned": len(ts)}
+    header, kept, left = resume(args, tmp_path, header, ts)
+    lock, ran = threading.Lock(), []
+    h = Harness(left, [FakeCell("exp0")], lambda c: FakeRunner(c, {}, lock, ran), None, tmp_path, header, 0,
+                Progress(len(left), out=io.StringIO(), tty=False), say=lambda _t: None, records=kept)
+    h.records.append(results.record(left[0], 0, FakeRunner(FakeCell("exp0"), {}, lock, []).run(left[0]), 1))
+    h._save()  # stopped after one of its two
+    saved = results.load(tmp_path / results.RESULTS_FILE)
+    assert [(p["commit"], p["trials"]) for p in saved["parts"]] == [("aaa", 1), ("bbb", 1)]
+    saved["parts"][-1]["trials"] = 2  # as a run saved before the count was kept wrote it: the trials given
+    results.save(tmp_path / results.RESULTS_FILE, {k: v for k, v in saved.items() if k != "trials"},
+                 saved["trials"])
+    header["commit"] = "ccc"
+    header, kept, left = resume(args, tmp_path, header, ts)
+    assert [(p["commit"], p["trials"]) for p in header["parts"]] == [("aaa", 1), ("bbb", 1), ("ccc", 0)]
+    assert len(kept) == 2 and len(left) == 1
 
 
 def test_resume_refuses_another_experiment_or_seed_and_a_missing_run(tmp_path):

@@ -197,9 +197,12 @@ def resume(args: argparse.Namespace, out: Path, header: dict, trials: list[proto
     kept = [r for r in prior["trials"] if r["outcome"] != "error"]
     done = {r["id"] for r in kept}
     left = [t for t in trials if t.id not in done]
-    parts = prior.get("parts") or [{k: prior.get(k) for k in ("command", "commit", "started")}
-                                   | {"trials": len(kept)}]
-    parts = [*parts, {k: header[k] for k in ("command", "commit", "started")} | {"trials": len(left)}]
+    parts = prior.get("parts") or [{k: prior.get(k) for k in ("command", "commit", "started")}]
+    # the part before ran what is kept less what the ones before it ran (a run saved before the harness
+    # counted a part's trials as it went had the trials it was given there)
+    earlier = sum(int(p.get("trials") or 0) for p in parts[:-1])
+    parts = [*parts[:-1], {**parts[-1], "trials": max(len(kept) - earlier, 0)},
+             {k: header[k] for k in ("command", "commit", "started")} | {"trials": 0}]
     header = {**header, "started": prior.get("started", header["started"]), "parts": parts,
               "period_ms": prior["period_ms"],
               "planned": len(kept) + len(left), "wall_s_before": float(prior.get("wall_s") or 0.0),

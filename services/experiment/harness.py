@@ -123,6 +123,7 @@ class Harness:
         for t in trials:
             self.pending.put(t)
         self.records: list[dict[str, Any]] = list(records or [])
+        self._kept = len(self.records)  # the parts before this one ran these
         self.restarts = 0
         self.lost_cells: list[str] = []
         self.stop = threading.Event()
@@ -137,6 +138,9 @@ class Harness:
         header.update(restarts=before["restarts_before"] + self.restarts,
                       wall_s=before["wall_s_before"] + time.monotonic() - self.t0,
                       lost_cells=list(self.lost_cells), finished=results.now_iso())
+        if header.get("parts"):  # this part's count: the trials it ran so far, not the ones it was given
+            header["parts"] = [*header["parts"][:-1],
+                               {**header["parts"][-1], "trials": len(self.records) - self._kept}]
         results.save(self.out_dir / results.RESULTS_FILE, header, self.records)
 
     def _add(self, rec: dict[str, Any]) -> None:
