@@ -437,8 +437,8 @@ def test_a_part_stopped_short_counts_the_trials_it_ran_and_the_next_part_correct
     _first_part(tmp_path, ts[:1], {})
     args = ResumeArgs()
     args.output = tmp_path
-    header = {"experiment": "grasp", "run_seed": 0, "command": "mp experiment grasp --resume", "commit": "bbb",
-              "started": "2026-12-19T00:00:00Z", "planned": len(ts)}
+    header = {"experiment": "grasp", "run_seed": 0, "command": "mp experiment grasp --resume",
+              "commit": "bbb", "started": "2026-12-19T00:00:00Z", "planned": len(ts)}
     header, kept, left = resume(args, tmp_path, header, ts)
     lock, ran = threading.Lock(), []
     h = Harness(left, [FakeCell("exp0")], lambda c: FakeRunner(c, {}, lock, ran), None, tmp_path, header, 0,

@@ -83,8 +83,8 @@ def _index(ids: np.ndarray) -> np.ndarray | slice:
 class _ArmControls:
     """Every arm's position reference and velocity command as one vector, stepped at once.
 
-    A physics step runs this at 1 kHz: per arm, with ``np.clip`` and index arrays, it took 111 us of the step's
-    540 (CPU, the torso's two arms on a loaded machine, Dec. 24); as one vector op, 27 us.
+    A physics step runs this at 1 kHz: per arm, with ``np.clip`` and index arrays, it took 111 us of the
+    step's 540 (CPU, the torso's two arms on a loaded machine, Dec. 24); as one vector op, 27 us.
 
     Args:
         arms: the arms, in the order of the per-side views.
