@@ -132,6 +132,8 @@ def trace_topics(cell: str) -> list[str]:
     """The key expressions a trial's recorder subscribes to: every group of the cell's key space but
     :data:`TRACE_LEFT_OUT`."""
     return [keys.group(cell, g) for g in keys.GROUPS if g not in TRACE_LEFT_OUT]
+
+
 #: The outcomes that are a success: the grasp's, and the whole unscrew task's.
 SUCCESSES = ("stable", "cap_placed", "emptied")
 #: Arm states kept for the verdict (at 250 Hz: over a minute of sim time).
