@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import contextlib
 import dataclasses
 import json
 import math
@@ -167,18 +168,23 @@ def _dec_float(value: Any, where: str) -> float:
     t = type(value)
     if t is not float and t is not int:
         raise CodecError(f"{where}: expected a number, got {value!r}")
+    try:
+        value = float(value)
+    except OverflowError:  # an integer past a float's range
+        raise CodecError(f"{where}: {value} is out of a float's range") from None
     if not math.isfinite(value):
         raise CodecError(f"{where}: {value!r} is not finite")
-    return float(value)
+    return value
 
 
 def _dec_floats(value: Any, where: str) -> tuple[float, ...]:
     if type(value) is not list:
         raise CodecError(f"{where}: expected an array, got {type(value).__name__}")
     if all(type(v) is float or type(v) is int for v in value):
-        out = tuple(map(float, value))
-        if all(map(math.isfinite, out)):
-            return out
+        with contextlib.suppress(OverflowError):  # the item-wise decode names the item
+            out = tuple(map(float, value))
+            if all(map(math.isfinite, out)):
+                return out
     return tuple(_dec_float(v, f"{where}[{i}]") for i, v in enumerate(value))  # names the bad item
 
 
@@ -298,6 +304,121 @@ def _build(cls, obj: Any, where: str):
     return cls(**kwargs)
 
 
+# The fast path.  ``_build`` checks each value and names the field of a bad one, but at the control rate
+# its per-field calls and the names it formats cost ten times the JSON parse (a hand state: 200 us
+# against 15).  For each message type a function is generated, once, that makes the same checks inline
+# with C-level tests (``type(v) is int``, ``_NUMS.issuperset(map(type, v))``) and builds no name;
+# at the first doubt it gives up, and ``_build`` decodes the payload again: the result, and the error
+# of a bad payload, are ``_build``'s.
+
+
+class _Doubt(Exception):
+    """The fast path cannot decide; ``_build`` decides."""
+
+
+_NUMS = frozenset((float, int))
+_FLOAT = frozenset((float,))
+_FAST: dict[type, typing.Callable[[Any], Any]] = {}
+
+
+def _fast(cls) -> typing.Callable[[Any], Any]:
+    fn = _FAST.get(cls)
+    if fn is None:
+        fn = _FAST[cls] = _compile_fast(cls)
+    return fn
+
+
+def _fast_checks(tp: Any, v: str, env: dict[str, Any]) -> list[str]:
+    """Source lines that check (and convert) the JSON value in variable ``v`` into field type ``tp``.
+
+    A line raises ``_Doubt`` at anything ``_build`` might refuse; a type without an inline check goes
+    through its ``_build`` decoder, a refusal of which is a doubt too.
+    """
+    simple = {int: "int", bool: "bool", str: "str"}
+    if tp in simple:
+        return [f"if type({v}) is not {simple[tp]}: raise _Doubt"]
+    if tp is float:
+        return [f"if type({v}) is not float:",
+                f"    if type({v}) is not int: raise _Doubt",
+                f"    {v} = float({v})",
+                f"if not _isfinite({v}): raise _Doubt"]
+    if tp is Any:
+        return []
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if dataclasses.is_dataclass(tp):
+        return [f"{v} = {_env_name(env, _fast(tp))}({v})"]
+    if origin is tuple:
+        var = len(args) == 2 and args[1] is Ellipsis
+        items = {args[0]} if var else set(args)
+        head = [f"if type({v}) is not list: raise _Doubt"]
+        if not var:
+            head.append(f"if len({v}) != {len(args)}: raise _Doubt")
+        if items == {float}:
+            # a NaN or an infinity makes the sum's difference with itself NaN; so does an overflow of
+            # finite values, which then goes to _build
+            return head + [f"_t = set(map(type, {v}))",
+                           f"if _t == _FLOAT: {v} = tuple({v})",
+                           f"elif _t <= _NUMS: {v} = tuple(map(float, {v}))",
+                           "else: raise _Doubt",
+                           f"_s = sum({v})",
+                           "if _s - _s != 0.0: raise _Doubt"]
+        if len(items) == 1 and next(iter(items)) in (int, bool, str):
+            types_ = _env_name(env, frozenset(items))
+            return head + [f"if not {types_}.issuperset(map(type, {v})): raise _Doubt",
+                           f"{v} = tuple({v})"]
+        if var:
+            return head + [f"{v} = tuple([{_env_name(env, _value_fn(args[0]))}(x) for x in {v}])"]
+        fns = [_env_name(env, _value_fn(a)) for a in args]
+        return head + [f"{v} = ({''.join(f'{fn}({v}[{i}]), ' for i, fn in enumerate(fns))})"]
+    if origin in (typing.Union, types.UnionType) and len(args) == 2 and type(None) in args:
+        inner = _fast_checks(next(a for a in args if a is not type(None)), v, env)
+        return [f"if {v} is not None:"] + ["    " + line for line in inner] if inner else []
+    return [f"{v} = _slow({_env_name(env, _decoder(tp))}, {v})"]
+
+
+def _env_name(env: dict[str, Any], value: Any) -> str:
+    """A new global name of the generated source, bound to ``value``."""
+    name = f"_g{len(env)}"
+    env[name] = value
+    return name
+
+
+def _value_fn(tp: Any) -> typing.Callable[[Any], Any]:
+    """``g(v)``: the JSON value ``v`` checked and converted into type ``tp``, or ``_Doubt``."""
+    if dataclasses.is_dataclass(tp):
+        return _fast(tp)
+    env: dict[str, Any] = dict(_FAST_ENV)
+    lines = ["def g(v):", *("    " + line for line in _fast_checks(tp, "v", env)), "    return v"]
+    exec("\n".join(lines), env)  # noqa: S102  (our own source, from a field's type hint)
+    return env["g"]
+
+
+def _slow(dec: Decoder, value: Any) -> Any:
+    try:
+        return dec(value, "")
+    except CodecError:
+        raise _Doubt from None
+
+
+_FAST_ENV = {"_Doubt": _Doubt, "_NUMS": _NUMS, "_FLOAT": _FLOAT, "_isfinite": math.isfinite, "_slow": _slow}
+
+
+def _compile_fast(cls) -> typing.Callable[[Any], Any]:
+    """``f(obj)``: the message of JSON object ``obj`` holding every field of ``cls``, or ``_Doubt``."""
+    hints = _hints(cls)
+    names = _field_names(cls)
+    env: dict[str, Any] = {**_FAST_ENV, "_cls": cls}
+    lines = ["def fast(obj):",
+             "    if type(obj) is not dict: raise _Doubt",
+             f"    if len(obj) != {len(names)}: raise _Doubt  # an absent field takes its default: _build"]
+    for i, name in enumerate(names):
+        lines.append(f"    v{i} = obj[{name!r}]")
+        lines += ["    " + line for line in _fast_checks(hints[name], f"v{i}", env)]
+    lines.append(f"    return _cls({', '.join(f'v{i}' for i in range(len(names)))})")
+    exec("\n".join(lines), env)  # noqa: S102  (our own source, from the dataclass's type hints)
+    return env["fast"]
+
+
 def decode(payload: bytes | bytearray | memoryview | str | Any, cls: type[T]) -> T:
     """UTF-8 JSON bytes (or a ``zenoh.ZBytes``) -> message of type ``cls``.
 
@@ -311,9 +432,17 @@ def decode(payload: bytes | bytearray | memoryview | str | Any, cls: type[T]) ->
         obj = orjson.loads(payload)
     except orjson.JSONDecodeError:
         obj = _loads_slow(payload, cls)
+    return from_json(obj, cls)
+
+
+def from_json(obj: Any, cls: type[T]) -> T:
+    """A parsed JSON value (``loads``'s) -> message of type ``cls``; raises :class:`CodecError` as decode."""
     if not isinstance(obj, dict):
         raise CodecError(f"{type_name(cls)}: expected a JSON object")
-    return _build(cls, obj, type_name(cls))
+    try:
+        return _fast(cls)(obj)
+    except (_Doubt, KeyError, TypeError, ValueError, OverflowError):  # a missing field, a huge int, ...
+        return _build(cls, obj, type_name(cls))
 
 
 def _loads_slow(payload, cls) -> Any:

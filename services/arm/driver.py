@@ -16,7 +16,9 @@ removed.  Pressing the hand along its +z onto the table gives Fz < 0.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import math
 import threading
 
 import numpy as np
@@ -40,6 +42,7 @@ from services.arm.kinematics import (
     ArmFrames,
     ArmKinematics,
     cross3,
+    norm,
 )
 
 NS = 1_000_000_000
@@ -174,8 +177,12 @@ class ArmDriver:
         if st.side != self.side:
             raise ValueError(f"ArmHwState.side = {st.side!r}, this driver is the {self.side!r} arm")
         for field, n in (("q", N_JOINTS), ("qd", N_JOINTS), ("force", 3), ("torque", 3)):
+            values = getattr(st, field)
+            with contextlib.suppress(TypeError):  # not plain numbers: _floats decides, and names the fault
+                if len(values) == n and all(map(math.isfinite, values)):
+                    continue  # the common case, without numpy's calls
             try:
-                _floats(getattr(st, field), n, f"ArmHwState.{field}")
+                _floats(values, n, f"ArmHwState.{field}")
             except Refused as e:
                 raise ValueError(str(e)) from None
 
@@ -208,7 +215,7 @@ class ArmDriver:
             wrench = wrench_raw - self._tare
             rot = frames.hand_rot
             wrench_base = np.concatenate([rot @ wrench[:3], rot @ wrench[3:]])
-            self._check_guard(float(np.linalg.norm(wrench_base[:3])))
+            self._check_guard(norm(wrench_base[:3]))
             pose = np.concatenate([frames.hand_pos, rot_to_quat(rot)])
             return ArmState(stamp_ns=st.stamp_ns, tick=st.tick, side=self.side, q=tuple(st.q),
                             qd=tuple(st.qd), ee_pose=tuple(pose.tolist()), wrench=tuple(wrench.tolist()),

@@ -13,6 +13,7 @@ columns are the frame's axes in the base frame.
 from __future__ import annotations
 
 import dataclasses
+import math
 import pathlib
 
 import mujoco
@@ -114,6 +115,20 @@ def damped_pinv(jac: np.ndarray, damping: float | None = None) -> np.ndarray:
         damping = DLS_MAX_DAMPING * np.sqrt(1.0 - ratio * ratio)
     jjt = jac @ jac.T + (damping * damping) * np.eye(jac.shape[0])
     return jac.T @ np.linalg.solve(jjt, np.eye(jac.shape[0]))
+
+
+# The control loop runs these on (3,) to (7,) vectors every tick, where numpy's wrapper functions
+# (np.clip, np.linalg.norm, np.max) cost several times their ufuncs; the values are the same.
+
+
+def clip(x: np.ndarray, lo, hi) -> np.ndarray:
+    """``np.clip(x, lo, hi)`` of NaN-free values, by its two ufuncs."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def norm(x: np.ndarray) -> float:
+    """``np.linalg.norm(x)`` of a (n,) vector: the same dot product and square root."""
+    return math.sqrt(x.dot(x))
 
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -311,7 +326,7 @@ class ArmKinematics:
         return lo, hi
 
     def _velocity_scale(self, qd: np.ndarray) -> float:
-        ratio = float(np.max(np.abs(qd) / self.velocity_limit))
+        ratio = float((np.abs(qd) / self.velocity_limit).max())
         return 1.0 / ratio if ratio > 1.0 else 1.0
 
     def _result(self, qd: np.ndarray, clipped: np.ndarray) -> LimitResult:
@@ -330,7 +345,7 @@ class ArmKinematics:
         qd = np.asarray(qd, dtype=float)
         lo, hi = self.position_bounds(q, dt)
         clipped = (qd < lo - _BOUND_SLACK) | (qd > hi + _BOUND_SLACK)
-        return self._result(np.clip(qd, lo, hi), clipped)
+        return self._result(clip(qd, lo, hi), clipped)
 
     def twist_to_joint_velocity(self, q, twist, dt: float, frame: str = "base",
                                 frames: ArmFrames | None = None) -> LimitResult:
@@ -371,19 +386,19 @@ class ArmKinematics:
             over = free & ((qd < lo - _BOUND_SLACK) | (qd > hi + _BOUND_SLACK))
             if not over.any():
                 break
-            qd[over] = np.clip(qd[over], lo[over], hi[over])
+            qd[over] = clip(qd[over], lo[over], hi[over])
             fixed |= over
-        return self._result(np.clip(qd, lo, hi), fixed)
+        return self._result(clip(qd, lo, hi), fixed)
 
     def _posture_pull(self, q, twist: np.ndarray) -> np.ndarray | None:
         """(7,) rad/s toward :attr:`rest_q` while the hand moves with ``twist`` (6,) (base frame):
         :data:`POSTURE_GAIN_PER_M` x the hand's speed x the error, at most :data:`POSTURE_MAX_RAD_S`; None
         without a rest posture or a motion."""
-        speed = float(np.linalg.norm(twist[:3]) + POSTURE_LEVER_M * np.linalg.norm(twist[3:]))
+        speed = norm(twist[:3]) + POSTURE_LEVER_M * norm(twist[3:])
         if self.rest_q is None or speed <= 0.0:
             return None
         pull = POSTURE_GAIN_PER_M * speed * (self.rest_q - np.asarray(q, dtype=float))
-        top = float(np.max(np.abs(pull)))
+        top = float(np.abs(pull).max())
         return pull * (POSTURE_MAX_RAD_S / top) if top > POSTURE_MAX_RAD_S else pull
 
     # ------------------------------------------------------------ statics

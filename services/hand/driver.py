@@ -39,6 +39,12 @@ from services.hand import hands
 from services.hand.hands import HandLayout
 from services.hand.tactile import TactileKinematics, centroid
 
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    """``float(np.clip(x, lo, hi))`` of a scalar, without numpy's call (run per finger and tick)."""
+    return float(min(max(x, lo), hi))
+
+
 MODES = ("preshape", "aperture", "position", "velocity", "close", "force", "stop")
 
 
@@ -281,7 +287,7 @@ class HandDriver:
         return float(force)
 
     def _set_hold(self, f: _Finger, r: float) -> None:
-        f.phase, f.r, f.velocity, f.intent_since_ns = "hold", float(np.clip(r, 0.0, 1.0)), 0.0, None
+        f.phase, f.r, f.velocity, f.intent_since_ns = "hold", _clamp(r, 0.0, 1.0), 0.0, None
 
     def _start_intent(self, f: _Finger, stamp_ns: int) -> None:
         now = self._last.stamp_ns if self._last is not None else stamp_ns
@@ -336,14 +342,14 @@ class HandDriver:
             values = getattr(hw, field)
             if len(values) != n:
                 raise ValueError(f"HandHwState.{field} has {len(values)} values for {n} joint_names")
-            if not all(math.isfinite(v) for v in values):
+            if not all(map(math.isfinite, values)):
                 raise ValueError(f"HandHwState.{field} holds a non-finite value")
         if not len(hw.pad_names) == len(hw.pad_shapes) == len(hw.taxels):
             raise ValueError("HandHwState: pad_names, pad_shapes and taxels differ in length")
         for name, shape, tx in zip(hw.pad_names, hw.pad_shapes, hw.taxels, strict=True):
             if shape[0] * shape[1] != len(tx):
                 raise ValueError(f"HandHwState pad {name!r}: {len(tx)} taxels for shape {tuple(shape)}")
-            if not all(math.isfinite(v) for v in tx):
+            if not all(map(math.isfinite, tx)):
                 raise ValueError(f"HandHwState pad {name!r} holds a non-finite taxel")
         if self._last is not None and hw.stamp_ns < self._last.stamp_ns:
             raise ValueError(f"HandHwState.stamp_ns {hw.stamp_ns} goes back from {self._last.stamp_ns}")
@@ -386,7 +392,7 @@ class HandDriver:
 
     def _measure(self, f: _Finger, taxels: np.ndarray, stamp_ns: int) -> None:
         f.closure = hands.q_to_closure(self.layout, f.name, self._q_act)
-        f.force = float(np.clip(taxels, 0.0, None).sum())
+        f.force = float(np.maximum(taxels, 0.0).sum())  # np.clip(taxels, 0, None)'s sum, without its wrapper
         f.in_contact = f.force > self.params.contact_threshold_n
         f.history.append((stamp_ns, f.closure))
         window_ns = int(self.params.block_window_s * 1e9)
@@ -425,13 +431,13 @@ class HandDriver:
         c = centroid(self.kin.taxels_in_hand(f.name, len(taxels)), taxels) if f.in_contact else None
         return FingerState(
             name=f.name, blocked=f.blocked, in_contact=f.in_contact, force_n=f.force,
-            centroid=tuple(float(x) for x in c) if c is not None else (0.0, 0.0, 0.0),
-            taxels=tuple(float(x) for x in taxels), shape=shape)
+            centroid=tuple(c.tolist()) if c is not None else (0.0, 0.0, 0.0),
+            taxels=tuple(taxels.tolist()), shape=shape)
 
     def aperture(self) -> float:
         """Measured opening 0 (closed) .. 1 (open) of the preshape's fingers."""
-        active = [self.fingers[n].closure for n in self.preshape.active]
-        return float(np.clip(1.0 - np.mean(active), 0.0, 1.0))
+        active = np.array([self.fingers[n].closure for n in self.preshape.active])
+        return min(max(float(1.0 - np.add.reduce(active) / len(active)), 0.0), 1.0)  # np.mean and np.clip's
 
     # ------------------------------------------------------------------ control
 
@@ -449,7 +455,8 @@ class HandDriver:
             q_ref[acts] = hands.closure_to_q(self.layout, f.name, f.r)
             if f.phase in ("closing", "squeeze") and f.force_target > 0:
                 effort[acts] = self._effort_limit(f)
-        q_ref = np.clip(q_ref, self.layout.act_range[:, 0], self.layout.act_range[:, 1])
+        lo, hi = self.layout.act_range[:, 0], self.layout.act_range[:, 1]
+        q_ref = np.minimum(np.maximum(q_ref, lo), hi)  # np.clip's values, without its wrapper
         self._report_done()
         stamp = self._last.stamp_ns if self._last is not None else 0
         return HandHwCommand(stamp_ns=stamp, tick=tick, side=self.side, q_ref=tuple(q_ref.tolist()),
@@ -506,7 +513,7 @@ class HandDriver:
             rate = self._force_rate(f)
             lead = min(0.5, max(p.max_lead, 3.0 * f.force_target / self._gain[f.name]))
             r = f.r + rate * (f.force_target - f.force) * dt
-            f.r = float(np.clip(r, max(0.0, f.closure - lead), min(1.0, f.closure + lead)))
+            f.r = _clamp(r, max(0.0, f.closure - lead), min(1.0, f.closure + lead))
 
     def _force_rate(self, f: _Finger) -> float:
         """Integral gain of the fingertip force regulation, closure per second per N."""
@@ -528,7 +535,7 @@ class HandDriver:
         """Bound ``r`` to the measured closure +- the lead the servo needs at the commanded speed."""
         speed = max(abs(f.velocity), self.params.close_speed)
         lead = max(self.params.max_lead, 2.0 * speed * self._tau[f.name])
-        return float(np.clip(r, max(0.0, f.closure - lead), min(1.0, f.closure + lead)))
+        return _clamp(r, max(0.0, f.closure - lead), min(1.0, f.closure + lead))
 
     def _report_done(self) -> None:
         if self._done_reported or self._last is None or self.mode not in ("close", "force"):

@@ -230,6 +230,11 @@ class HandLayout:
     hand_site: int
     pads: dict[str, Pad]
 
+    @functools.cached_property
+    def finger_act_index(self) -> dict[str, np.ndarray]:
+        """Per finger, ``finger_acts`` as an index array (the control loop indexes with it every tick)."""
+        return {f: np.array(a, dtype=int) for f, a in self.finger_acts.items()}
+
     @property
     def n_act(self) -> int:
         return len(self.act_names)
@@ -314,5 +319,5 @@ def q_to_closure(layout: HandLayout, finger: str, q_act: np.ndarray) -> float:
     The mean over the finger's closing joints of each joint's normalised position.
     """
     o, c = layout.finger_open[finger], layout.finger_closed[finger]
-    q = np.asarray(q_act, dtype=float)[list(layout.finger_acts[finger])]
-    return float(np.mean((q - o) / (c - o)))
+    q = np.asarray(q_act, dtype=float)[layout.finger_act_index[finger]]
+    return float(np.add.reduce((q - o) / (c - o)) / len(q))  # np.mean's sum and division, without its wrapper

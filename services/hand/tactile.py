@@ -27,14 +27,19 @@ class TactileKinematics:
         self.model, self.layout = model, layout
         self.data = mujoco.MjData(model)
         self._qpos_of = {n: a for n, a in zip(layout.joint_names, layout.joint_qpos, strict=True)}
+        self._names_seen: tuple[str, ...] | None = None
+        self._from = self._to = np.zeros(0, int)
         mujoco.mj_kinematics(model, self.data)
 
     def set_joints(self, names: tuple[str, ...], q: np.ndarray) -> None:
         """Set hand joints by name (rad) and run the kinematics; unknown names are ignored."""
-        for name, value in zip(names, q, strict=True):
-            adr = self._qpos_of.get(name)
-            if adr is not None:
-                self.data.qpos[adr] = value
+        if names != self._names_seen:  # the same names every tick: their addresses once
+            pairs = [(i, self._qpos_of[n]) for i, n in enumerate(names) if n in self._qpos_of]
+            self._names_seen = names
+            self._from, self._to = np.array([i for i, _ in pairs], int), np.array([a for _, a in pairs], int)
+        if len(q) != len(names):
+            raise ValueError(f"{len(q)} joint values for {len(names)} names")
+        self.data.qpos[self._to] = np.asarray(q, dtype=float)[self._from]
         mujoco.mj_kinematics(self.model, self.data)
 
     def _to_hand(self, world: np.ndarray) -> np.ndarray:
@@ -72,7 +77,7 @@ class TactileKinematics:
 
 def centroid(positions: np.ndarray, pressures: np.ndarray) -> np.ndarray | None:
     """Pressure-weighted mean (3,) of (n, 3) taxel positions; None when nothing presses."""
-    w = np.clip(np.asarray(pressures, dtype=float), 0.0, None)
+    w = np.maximum(np.asarray(pressures, dtype=float), 0.0)  # np.clip(.., 0, None), without its wrapper
     total = w.sum()
     if total <= 0.0:
         return None

@@ -28,7 +28,7 @@ from mcap.writer import CompressionType, Writer
 
 from common import codec, keys
 from common.messages import AnnotatedImage, CameraSnapshot
-from services.recorder import foxglove, validate
+from services.recorder import foxglove
 
 log = logging.getLogger("recorder")
 
@@ -298,14 +298,13 @@ class McapRecorder:
     def _parse(payload: bytes, cls: type) -> tuple[dict, CameraSnapshot | None]:
         """(the parsed JSON object, the decoded snapshot if it is one), or raise why it is not a ``cls``.
 
-        The fast check decides most samples; the codec decides the rest (and says what is wrong).
+        The codec's checks decide (and say what is wrong); the record keeps the payload as it came.
         """
         if cls in (CameraSnapshot, AnnotatedImage):  # decoded in full anyway, for the Foxglove images
             snap = codec.decode(payload, cls)
             return {"stamp_ns": snap.stamp_ns}, snap
         obj = codec.loads(payload)
-        if not validate.checker(cls)(obj):
-            codec.decode(payload, cls)  # raises with the reason; returns if the check was a false alarm
+        codec.from_json(obj, cls)
         return obj, None
 
     def _write_foxglove(self, s: Sample, snap: CameraSnapshot | AnnotatedImage, publish: int) -> None:

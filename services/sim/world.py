@@ -275,9 +275,16 @@ def camera_names(model: mujoco.MjModel) -> tuple[str, ...]:
 # ------------------------------------------------------------------ the world
 
 
+def _ctrl_bounds(model: mujoco.MjModel, act_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) control bounds of actuators ``act_ids``, each (n,): their ctrlrange, or +-inf if unlimited."""
+    limited = model.actuator_ctrllimited[act_ids].astype(bool)
+    rng = model.actuator_ctrlrange[act_ids]
+    return np.where(limited, rng[:, 0], -np.inf), np.where(limited, rng[:, 1], np.inf)
+
+
 def _finite(values, what: str) -> np.ndarray:
     arr = np.asarray(values, dtype=float)
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():  # the method: np.all's wrapper costs more than the test
         raise CommandError(f"{what}: non-finite value in {list(values)}")
     return arr
 
@@ -326,6 +333,7 @@ class World:
         self.substeps = self.control_period_ns // self.physics_dt_ns
         self._arm_io = {s: a for s in SIDES if (a := find_arm(model, s)) is not None}
         self._hand_io = {s: h for s in SIDES if (h := find_hand(model, s)) is not None}
+        self._hand_ctrl = {s: _ctrl_bounds(model, h.act_ids) for s, h in self._hand_io.items()}
         self._objects = object_bodies(model)
         self._default_forcerange = model.actuator_forcerange.copy()
         self._default_forcelimited = model.actuator_forcelimited.copy()
@@ -458,11 +466,11 @@ class World:
         if len(cmd.qd) != ARM_DOF:
             raise CommandError(f"arm {cmd.side}: qd has {len(cmd.qd)} values, expected {ARM_DOF}")
         qd = _finite(cmd.qd, f"arm {cmd.side}: qd")
-        clipped = np.clip(qd, -arm.vel_limits, arm.vel_limits)
+        clipped = np.minimum(np.maximum(qd, -arm.vel_limits), arm.vel_limits)  # np.clip, unwrapped
         self._qd_cmd[cmd.side][:] = clipped
         self._last_cmd_ns[cmd.side] = self.stamp_ns
         self.watchdog_tripped[cmd.side] = False
-        return bool(np.any(clipped != qd))
+        return bool((clipped != qd).any())
 
     def apply_hand(self, cmd: HandHwCommand) -> None:
         """Set a hand's position references and effort limits (0 = the model's default forcerange).
@@ -481,17 +489,15 @@ class World:
         q_ref = _finite(cmd.q_ref, f"hand {cmd.side}: q_ref")
         effort = (_finite(cmd.effort_limit, f"hand {cmd.side}: effort_limit") if cmd.effort_limit
                   else np.zeros(n))
-        if np.any(effort < 0):
+        if (effort < 0).any():
             raise CommandError(f"hand {cmd.side}: effort_limit must be >= 0, got {list(cmd.effort_limit)}")
-        for aid, q, e in zip(hand.act_ids, q_ref, effort, strict=True):
-            lo, hi = m.actuator_ctrlrange[aid] if m.actuator_ctrllimited[aid] else (-np.inf, np.inf)
-            self.data.ctrl[aid] = min(max(q, lo), hi)
-            if e > 0:
-                m.actuator_forcelimited[aid] = 1
-                m.actuator_forcerange[aid] = (-e, e)
-            else:
-                m.actuator_forcelimited[aid] = self._default_forcelimited[aid]
-                m.actuator_forcerange[aid] = self._default_forcerange[aid]
+        ids, (lo, hi) = hand.act_ids, self._hand_ctrl[cmd.side]
+        self.data.ctrl[ids] = np.minimum(np.maximum(q_ref, lo), hi)
+        limit = effort > 0  # an effort limit where one is given, the model's own elsewhere
+        forcerange = self._default_forcerange[ids]
+        forcerange[limit] = np.column_stack([-effort[limit], effort[limit]])
+        m.actuator_forcelimited[ids] = np.where(limit, 1, self._default_forcelimited[ids])
+        m.actuator_forcerange[ids] = forcerange
 
     # -------------------------------------------------- stepping
 

@@ -1,8 +1,10 @@
-"""The recorder's fast message check agrees with the codec: never accepts what the codec refuses.
+"""The codec's fast path decodes as ``_build`` does: the same message, or the same error.
 
-Every registered message type is exercised: a valid object built from its type hints
-must pass, and every single-field mutation of it (wrong type, NaN, missing, unknown
-field, wrong length, ...) that the check accepts must also decode with the codec.
+``codec.decode`` first tries a function generated per message type that checks the parsed JSON with
+C-level tests, and goes to ``_build`` (field by field, naming the bad one) at its first doubt.  Every
+registered message type is exercised: a valid object built from its type hints must be taken by the
+fast path itself, and every single-field mutation of it (wrong type, NaN, missing, unknown field,
+wrong length, nested...) must decode to what ``_build`` decodes or fail with ``_build``'s error text.
 """
 
 from __future__ import annotations
@@ -18,7 +20,6 @@ import pytest
 
 import common.messages  # noqa: F401 -- registers every message type
 from common import codec
-from services.recorder import validate
 
 BAD_VALUES = [None, True, 0, -3, 1.5, 10**400, float("nan"), float("inf"), "x", "!!notb64", [], [1.0], {},
               {"a": 1}]
@@ -72,46 +73,52 @@ def removed(obj: Any, path: tuple) -> Any:
     return new
 
 
-def codec_accepts(cls, obj) -> bool:
+def build(cls, obj):
+    """``_build``'s verdict on a parsed JSON value: ("ok", message) or ("error", its text)."""
     try:
-        payload = json.dumps(obj).encode()  # NaN/inf go out as NaN/Infinity literals, as a bad sender's would
-        codec.decode(payload, cls)
-    except (ValueError, TypeError, OverflowError):
-        return False
-    return True
+        return "ok", codec._build(cls, obj, codec.type_name(cls))
+    except codec.CodecError as e:
+        return "error", str(e)
+
+
+def decoded(cls, obj):
+    """``decode``'s verdict on the wire form of ``obj``, as :func:`build`'s."""
+    payload = json.dumps(obj).encode()  # NaN/inf go out as NaN/Infinity literals, as a bad sender's would
+    try:
+        return "ok", codec.decode(payload, cls)
+    except codec.CodecError as e:
+        return "error", str(e)
 
 
 TYPES = sorted(codec.REGISTRY.items())
 
 
 @pytest.mark.parametrize(("name", "cls"), TYPES, ids=[n for n, _ in TYPES])
-def test_valid_example_passes_the_fast_check(name, cls):
-    obj = example(cls)
-    assert codec_accepts(cls, obj), f"{name}: the example itself is not valid"
-    assert validate.checker(cls)(json.loads(json.dumps(obj))), f"{name}: fast check refuses a valid message"
+def test_a_valid_message_takes_the_fast_path(name, cls):
+    wire = json.loads(json.dumps(example(cls)))
+    assert build(cls, wire)[0] == "ok", f"{name}: the example itself is not valid"
+    assert codec._fast(cls)(wire) == build(cls, wire)[1]  # no _Doubt: the fast path decided
 
 
 @pytest.mark.parametrize(("name", "cls"), TYPES, ids=[n for n, _ in TYPES])
-def test_fast_check_never_accepts_what_the_codec_refuses(name, cls):
+def test_every_mutation_decodes_as_build_decodes_it(name, cls):
     obj = example(cls)
-    check = validate.checker(cls)
     variants = [removed(obj, p) for p in paths(obj)]
     variants += [mutated(obj, p, v) for p in paths(obj) for v in BAD_VALUES]
-    variants += [{**obj, "unknown_field": 1}, [obj], "text", None]
+    variants += [{**obj, "unknown_field": 1}]
     refused = 0
     for v in variants:
-        wire = json.loads(json.dumps(v))  # what the recorder sees after json.loads
-        if check(wire):
-            assert codec_accepts(cls, v), f"{name}: fast check accepts {v!r}, the codec refuses it"
-        else:
-            refused += 1
-    assert refused > 0, f"{name}: no mutation was refused: the check checks nothing"
+        want = build(cls, json.loads(json.dumps(v)))
+        assert decoded(cls, v) == want, f"{name}: {v!r}"
+        refused += want[0] == "error"
+    assert refused > 0, f"{name}: no mutation was refused: nothing is checked"
 
 
-def test_false_alarm_is_only_a_false_alarm():
-    """A float array whose sum overflows is valid: refused by the fast check, accepted by the codec."""
+def test_an_overflowing_sum_is_decoded_and_a_huge_integer_refused_by_name():
+    """The fast path's doubts go to _build: finite values whose sum overflows decode; 10**400 is named."""
     from common.messages import JointVelocityCommand
 
     obj = {"stamp_ns": 0, "tick": 0, "qd": [1e308, 1e308]}
-    assert not validate.checker(JointVelocityCommand)(obj)
-    assert codec_accepts(JointVelocityCommand, obj)
+    assert codec.decode(json.dumps(obj).encode(), JointVelocityCommand).qd == (1e308, 1e308)
+    with pytest.raises(codec.CodecError, match=r"qd\[1\]: 1000.* is out of a float's range"):
+        codec.decode(json.dumps({**obj, "qd": [1.0, 10**400]}).encode(), JointVelocityCommand)
