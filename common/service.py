@@ -68,6 +68,10 @@ class Bus:
                 self._pubs[key] = pub
             return pub
 
+    def has_subscribers(self, key: str, cls: type) -> bool:
+        """Whether any subscriber matches ``key`` (Zenoh's matching status of its publisher, ~1 us)."""
+        return self.publisher(key, cls).matching_status.matching
+
     def put(self, key: str, msg: Any) -> None:
         self.publisher(key, type(msg)).put(codec.encode(msg))
 

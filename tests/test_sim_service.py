@@ -328,6 +328,22 @@ def test_torso_sim_publishes_both_arms(bus_endpoint, client, tmp_path):
         assert sim.stop() == 0, log_of(sim)
 
 
+def test_a_device_state_no_one_took_reaches_a_subscriber_that_comes_later(bus_endpoint, client, tmp_path):
+    """The sim builds a device's state only for its lockstep driver or a subscriber: one that comes
+    after the sim started gets it from its first ticks on."""
+    cell = "late1"
+    sim = Service("services.sim", ["--scenario", "empty"], bus_endpoint, cell, tmp_path)
+    try:
+        assert wait_alive(client, keys.alive(cell, "sim"), START_TIMEOUT_S), log_of(sim)
+        ticks = Inbox(client, keys.clock(cell), ClockTick)
+        ticks.get()  # the clock runs
+        late = Inbox(client, keys.hw_hand_state(cell, "left"), HandHwState)
+        assert late.get().side == "left"
+        assert Inbox(client, keys.hw_arm_state(cell, "left"), ArmHwState).get().side == "left"
+    finally:
+        assert sim.stop() == 0, log_of(sim)
+
+
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_sim_stops_on_a_signal_and_drops_its_token(bus_endpoint, client, tmp_path, signum):
     cell = f"stop{int(signum)}"

@@ -25,10 +25,12 @@ from common.clock import NS, TickBarrier, s_to_ns
 from common.config import add_common_args, config_from_args
 from common.messages import (
     ArmHwCommand,
+    ArmHwState,
     CameraRequest,
     CameraSnapshot,
     ClockTick,
     HandHwCommand,
+    HandHwState,
     ResetReply,
     ResetRequest,
     ResumeReply,
@@ -314,14 +316,25 @@ class SimService:
 
     # -------------------------------------------------- the tick
 
-    def publish_tick(self) -> None:
+    def publish_tick(self, members: set[str] = frozenset()) -> None:
+        """The tick's clock, device states and truth.
+
+        Args:
+            members: the lockstep members the tick waits for.  A device's state is built and sent
+                when its driver is one of them or anything subscribes to it: a cell that runs one
+                arm's drivers (the experiment's) does not build the other arm's states for no one.
+        """
         w = self.world
         self.bus.put(keys.clock(self.cell), ClockTick(stamp_ns=w.tick * self.period_ns, tick=w.tick,
                                                       period_ns=self.period_ns, mode=self.mode))
         for side in w.arms:
-            self.bus.put(keys.hw_arm_state(self.cell, side), w.arm_hw_state(side))
+            key = keys.hw_arm_state(self.cell, side)
+            if f"arm-{side}" in members or self.bus.has_subscribers(key, ArmHwState):
+                self.bus.put(key, w.arm_hw_state(side))
         for side in w.hands:
-            self.bus.put(keys.hw_hand_state(self.cell, side), w.hand_hw_state(side))
+            key = keys.hw_hand_state(self.cell, side)
+            if f"hand-{side}" in members or self.bus.has_subscribers(key, HandHwState):
+                self.bus.put(key, w.hand_hw_state(side))
         every = self.args.truth_every
         if every > 0 and (w.tick - self._reset_tick) % every == 0:  # counted from the reset: a trial repeats
             self.bus.put(keys.truth(self.cell, "state"), w.truth())
@@ -430,7 +443,7 @@ class SimService:
                 self.hold_clock(stop)
                 continue  # a reset may have come in the hold
             members = self._barrier.members if self.mode == "lockstep" else set()
-            self.publish_tick()
+            self.publish_tick(members)
             if self.mode == "lockstep":
                 missing = self.wait_acks(stop, members)
                 self.wait_commands(members - set(missing), stop)
