@@ -169,12 +169,18 @@ def codec_us() -> dict:
                       q=tuple(rng.random(8)), qd=tuple(rng.random(8)), effort=tuple(rng.random(8)),
                       pad_names=("f1", "f2", "f3", "palm"), pad_shapes=((8, 3),) * 3 + ((4, 6),),
                       taxels=tuple(tuple(rng.random(24)) for _ in range(4)))
+    import orjson
+
     data = codec.encode(msg)
     fast = _per_call_us(lambda: codec.decode(codec.encode(msg), HandHwState))
     slow = _per_call_us(lambda: codec._build(HandHwState, json.loads(
         json.dumps(codec.to_dict(msg), separators=(",", ":"), allow_nan=False).encode()), "HandHwState"))
+    generated = _per_call_us(lambda: codec.from_json(orjson.loads(data), HandHwState))
+    field_by_field = _per_call_us(lambda: codec._build(HandHwState, orjson.loads(data), "HandHwState"))
     return {"codec HandHwState bytes": len(data), "codec encode+decode us (orjson)": fast,
-            "codec encode+decode us (json)": slow, "codec speed-up (json / orjson)": slow / fast}
+            "codec encode+decode us (json)": slow, "codec speed-up (json / orjson)": slow / fast,
+            "codec decode us (generated check)": generated, "codec decode us (_build, field by field)":
+            field_by_field, "codec decode speed-up (_build / generated)": field_by_field / generated}
 
 
 def run() -> dict:
