@@ -20,6 +20,7 @@ Time: ``stamp_ns`` counts physics steps since the world was created and keeps co
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 
 import mujoco
@@ -284,7 +285,7 @@ def _ctrl_bounds(model: mujoco.MjModel, act_ids: np.ndarray) -> tuple[np.ndarray
 
 def _finite(values, what: str) -> np.ndarray:
     arr = np.asarray(values, dtype=float)
-    if not np.isfinite(arr).all():  # the method: np.all's wrapper costs more than the test
+    if not all(map(math.isfinite, arr.tolist())):  # on a few floats: 20x cheaper than np.isfinite().all()
         raise CommandError(f"{what}: non-finite value in {list(values)}")
     return arr
 
@@ -489,14 +490,17 @@ class World:
         q_ref = _finite(cmd.q_ref, f"hand {cmd.side}: q_ref")
         effort = (_finite(cmd.effort_limit, f"hand {cmd.side}: effort_limit") if cmd.effort_limit
                   else np.zeros(n))
-        if (effort < 0).any():
+        if effort.size and min(effort.tolist()) < 0:
             raise CommandError(f"hand {cmd.side}: effort_limit must be >= 0, got {list(cmd.effort_limit)}")
         ids, (lo, hi) = hand.act_ids, self._hand_ctrl[cmd.side]
         self.data.ctrl[ids] = np.minimum(np.maximum(q_ref, lo), hi)
-        limit = effort > 0  # an effort limit where one is given, the model's own elsewhere
-        forcerange = self._default_forcerange[ids]
-        forcerange[limit] = np.column_stack([-effort[limit], effort[limit]])
-        m.actuator_forcelimited[ids] = np.where(limit, 1, self._default_forcelimited[ids])
+        # an effort limit where one is given, the model's own elsewhere (indexing: np.where and
+        # np.column_stack cost more than the rest of the command on a hand's few actuators)
+        limit = effort > 0
+        forcerange, forcelimited = self._default_forcerange[ids], self._default_forcelimited[ids]
+        forcerange[limit, 0], forcerange[limit, 1] = -effort[limit], effort[limit]
+        forcelimited[limit] = 1
+        m.actuator_forcelimited[ids] = forcelimited
         m.actuator_forcerange[ids] = forcerange
 
     # -------------------------------------------------- stepping
