@@ -305,9 +305,9 @@ def _build(cls, obj: Any, where: str):
 
 
 # The fast path.  ``_build`` checks each value and names the field of a bad one, but at the control rate
-# its per-field calls and the names it formats cost ten times the JSON parse (a hand state: 200 us
-# against 15).  For each message type a function is generated, once, that makes the same checks inline
-# with C-level tests (``type(v) is int``, ``_NUMS.issuperset(map(type, v))``) and builds no name;
+# its per-field calls and the names it formats cost about ten times the JSON parse of a hand state.  For
+# each message type a function is generated, once, that makes the same checks inline with C-level
+# tests (``type(v) is int``, ``set(map(type, v)) <= _NUMS``) and builds no name;
 # at the first doubt it gives up, and ``_build`` decodes the payload again: the result, and the error
 # of a bad payload, are ``_build``'s.
 

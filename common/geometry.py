@@ -1,4 +1,4 @@
-"""Rotations, quaternions and poses: the one copy of this maths for the whole project.
+"""Rotations, quaternions, poses and small vectors: the one copy of this maths for the whole project.
 
 Conventions (everywhere in the project):
 
@@ -170,3 +170,18 @@ def yaw_of(q: Sequence[float]) -> float:
 def yaw_quat(yaw: float) -> tuple[float, float, float, float]:
     """Quaternion of a rotation by ``yaw`` rad about the base z: (cos(yaw/2), 0, 0, sin(yaw/2))."""
     return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+
+
+# ------------------------------------------------------------------ small vectors at the control rate
+# The drivers and the sim run these on (3,) to (7,) vectors every tick, where numpy's wrapper functions
+# (np.clip, np.linalg.norm) cost several times the ufuncs they call; the values are the same.
+
+
+def clip(x: np.ndarray, lo, hi) -> np.ndarray:
+    """``np.clip(x, lo, hi)`` of NaN-free values, by its two ufuncs."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def norm(x: np.ndarray) -> float:
+    """``np.linalg.norm(x)`` of a (n,) float vector: the same dot product and square root."""
+    return math.sqrt(x.dot(x))

@@ -187,3 +187,13 @@ def test_yaw_of_and_yaw_quat():
         # the yaw is that of the x axis, whatever the frame does about its own x (roll)
         rolled = g.rot_to_quat(g.quat_to_rot(q) @ g.axis_angle((1, 0, 0), rng.uniform(-3, 3)))
         assert g.yaw_of(rolled) == pytest.approx(yaw, abs=1e-9)
+
+
+def test_the_control_rate_clip_and_norm_give_numpys_values_bit_for_bit():
+    rng = np.random.default_rng(3)
+    for n in (3, 6, 7):
+        x = rng.normal(size=n) * 10.0 ** rng.integers(-6, 4, size=n)
+        lo, hi = -np.abs(rng.normal(size=n)), np.abs(rng.normal(size=n))
+        assert np.array_equal(g.clip(x, lo, hi), np.clip(x, lo, hi))
+        assert g.clip(x[:3], 0.0, 1.0).tolist() == np.clip(x[:3], 0.0, 1.0).tolist()
+        assert g.norm(x) == float(np.linalg.norm(x))

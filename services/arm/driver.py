@@ -24,7 +24,7 @@ import threading
 import numpy as np
 import ruckig
 
-from common.geometry import rot_to_quat
+from common.geometry import norm, rot_to_quat
 from common.messages import (
     ArmHwCommand,
     ArmHwState,
@@ -42,7 +42,6 @@ from services.arm.kinematics import (
     ArmFrames,
     ArmKinematics,
     cross3,
-    norm,
 )
 
 NS = 1_000_000_000

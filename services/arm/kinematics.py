@@ -13,12 +13,13 @@ columns are the frame's axes in the base frame.
 from __future__ import annotations
 
 import dataclasses
-import math
 import pathlib
 
 import mujoco
 import numpy as np
 import pinocchio as pin
+
+from common.geometry import clip, norm
 
 N_JOINTS = 7
 #: Joints inside this distance of a position limit may not move further into it (rad).
@@ -115,20 +116,6 @@ def damped_pinv(jac: np.ndarray, damping: float | None = None) -> np.ndarray:
         damping = DLS_MAX_DAMPING * np.sqrt(1.0 - ratio * ratio)
     jjt = jac @ jac.T + (damping * damping) * np.eye(jac.shape[0])
     return jac.T @ np.linalg.solve(jjt, np.eye(jac.shape[0]))
-
-
-# The control loop runs these on (3,) to (7,) vectors every tick, where numpy's wrapper functions
-# (np.clip, np.linalg.norm, np.max) cost several times their ufuncs; the values are the same.
-
-
-def clip(x: np.ndarray, lo, hi) -> np.ndarray:
-    """``np.clip(x, lo, hi)`` of NaN-free values, by its two ufuncs."""
-    return np.minimum(np.maximum(x, lo), hi)
-
-
-def norm(x: np.ndarray) -> float:
-    """``np.linalg.norm(x)`` of a (n,) vector: the same dot product and square root."""
-    return math.sqrt(x.dot(x))
 
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:

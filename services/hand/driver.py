@@ -34,6 +34,7 @@ import math
 import mujoco
 import numpy as np
 
+from common.geometry import clip
 from common.messages import DriverEvent, FingerState, HandCommand, HandHwCommand, HandHwState, HandState
 from services.hand import hands
 from services.hand.hands import HandLayout
@@ -455,8 +456,7 @@ class HandDriver:
             q_ref[acts] = hands.closure_to_q(self.layout, f.name, f.r)
             if f.phase in ("closing", "squeeze") and f.force_target > 0:
                 effort[acts] = self._effort_limit(f)
-        lo, hi = self.layout.act_range[:, 0], self.layout.act_range[:, 1]
-        q_ref = np.minimum(np.maximum(q_ref, lo), hi)  # np.clip's values, without its wrapper
+        q_ref = clip(q_ref, self.layout.act_range[:, 0], self.layout.act_range[:, 1])
         self._report_done()
         stamp = self._last.stamp_ns if self._last is not None else 0
         return HandHwCommand(stamp_ns=stamp, tick=tick, side=self.side, q_ref=tuple(q_ref.tolist()),

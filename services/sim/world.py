@@ -26,6 +26,7 @@ import re
 import mujoco
 import numpy as np
 
+from common.geometry import clip
 from common.messages import (
     ArmHwCommand,
     ArmHwState,
@@ -467,7 +468,7 @@ class World:
         if len(cmd.qd) != ARM_DOF:
             raise CommandError(f"arm {cmd.side}: qd has {len(cmd.qd)} values, expected {ARM_DOF}")
         qd = _finite(cmd.qd, f"arm {cmd.side}: qd")
-        clipped = np.minimum(np.maximum(qd, -arm.vel_limits), arm.vel_limits)  # np.clip, unwrapped
+        clipped = clip(qd, -arm.vel_limits, arm.vel_limits)
         self._qd_cmd[cmd.side][:] = clipped
         self._last_cmd_ns[cmd.side] = self.stamp_ns
         self.watchdog_tripped[cmd.side] = False
@@ -493,7 +494,7 @@ class World:
         if effort.size and min(effort.tolist()) < 0:
             raise CommandError(f"hand {cmd.side}: effort_limit must be >= 0, got {list(cmd.effort_limit)}")
         ids, (lo, hi) = hand.act_ids, self._hand_ctrl[cmd.side]
-        self.data.ctrl[ids] = np.minimum(np.maximum(q_ref, lo), hi)
+        self.data.ctrl[ids] = clip(q_ref, lo, hi)
         # an effort limit where one is given, the model's own elsewhere (indexing: np.where and
         # np.column_stack cost more than the rest of the command on a hand's few actuators)
         limit = effort > 0
