@@ -438,7 +438,7 @@ class HandDriver:
     def aperture(self) -> float:
         """Measured opening 0 (closed) .. 1 (open) of the preshape's fingers."""
         active = np.array([self.fingers[n].closure for n in self.preshape.active])
-        return min(max(float(1.0 - np.add.reduce(active) / len(active)), 0.0), 1.0)  # np.mean and np.clip's
+        return _clamp(1.0 - np.add.reduce(active) / len(active), 0.0, 1.0)  # np.mean's sum and division
 
     # ------------------------------------------------------------------ control
 
