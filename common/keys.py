@@ -63,6 +63,18 @@ def everything(c: str | None = None) -> str:
     return f"{ROOT}/{c}/**" if c else f"{ROOT}/**"
 
 
+#: The services of one arm side, named ``{kind}-{side}`` (their liveliness tokens, lockstep member names and
+#: the ``source`` of their commands).
+SIDE_SERVICES = ("arm", "hand", "executor")
+
+
+def service(kind: str, side: str) -> str:
+    """The name of an arm side's service, e.g. ``arm-right``, ``hand-left``, ``executor-arm``."""
+    if kind not in SIDE_SERVICES:
+        raise ValueError(f"no side service {kind!r} (the side services: {', '.join(SIDE_SERVICES)})")
+    return f"{kind}-{side}"
+
+
 def alive(c: str, service: str) -> str:
     """Liveliness token of a service, e.g. ``mp/cell0/alive/arm-right``."""
     return f"{cell(c)}/alive/{service}"

@@ -8,7 +8,9 @@ import pytest
 import zenoh
 
 from common import keys
+from services.experiment.cells import COMPOSE_FILE
 from services.experiment.trial import TRACE_LEFT_OUT, trace_topics
+from services.launcher import compose
 
 CELL = "c0"
 #: A value for each parameter name of the key builders.
@@ -66,3 +68,13 @@ def test_the_trace_records_the_driver_level_and_leaves_out_the_device_level():
         assert not recorded(key), key
     assert not any(_under(t.replace("**", "x"), keys.group("other", "arm")) for t in topics)  # its own cell
     assert set(TRACE_LEFT_OUT) <= set(keys.GROUPS)
+
+
+def test_a_side_service_is_named_as_the_compose_file_names_it_and_an_unknown_kind_lists_the_kinds():
+    names = {s.name for s in compose.load(COMPOSE_FILE, {}).services}
+    for kind in keys.SIDE_SERVICES:
+        for side in keys.SIDES:
+            assert keys.service(kind, side) in names
+    assert keys.service("arm", "arm") == "arm-arm"  # a one-arm cell's side
+    with pytest.raises(ValueError, match="no side service 'gripper'.*arm, hand, executor"):
+        keys.service("gripper", "right")

@@ -243,7 +243,7 @@ def running_cell(side: str, logs: Path, runs: Path, robot: str = "torso"):
         ]
         c = None
         try:
-            names = (f"arm-{side}", f"hand-{side}", f"executor-{side}", "recorder")
+            names = (*(keys.service(k, side) for k in keys.SIDE_SERVICES), "recorder")
             for svc, name in zip(services[1:], names, strict=True):
                 assert wait_alive(session, keys.alive(CELL, name), 90), svc.log()
             c = Cell(session, runs, endpoint, side, robot)

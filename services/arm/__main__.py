@@ -88,7 +88,7 @@ class ArmService:
         self.bus = Bus(session)
         self.throttle = _Throttle(log)
         self.states: queue.Queue[ArmHwState] = queue.Queue()
-        self.name = f"arm-{self.side}"
+        self.name = keys.service("arm", self.side)
         self.barrier = TickBarrier(session, self.cell, keys.arm_scope(self.side), args.barrier_timeout_s) \
             if self.lockstep else None
         for key, cls in ((keys.arm_state(self.cell, self.side), ArmState),
@@ -210,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     p = parser()
     args = p.parse_args(argv)
     _check_args(p, args)
-    name = f"arm-{args.side}"
+    name = keys.service("arm", args.side)
     log = common.log.setup(name, args.log_level)
     stop = stop_event()
     try:

@@ -24,6 +24,7 @@ import threading
 import numpy as np
 import ruckig
 
+from common import keys
 from common.geometry import norm, rot_to_quat
 from common.messages import (
     ArmHwCommand,
@@ -124,7 +125,7 @@ class ArmDriver:
         self.kin = kinematics
         self.side = kinematics.side
         self.config = config or DriverConfig()
-        self.source = f"arm-{self.side}"
+        self.source = keys.service("arm", self.side)
         self._lock = threading.RLock()
         self._events: list[DriverEvent] = []
         self._state: ArmHwState | None = None

@@ -60,7 +60,7 @@ class BusExecutor:
         self.last_execution_id = ""
         self.on_start = on_start or (lambda _id: None)
         self.resume = resume
-        self.token = keys.alive(cell, f"executor-{self.side}")
+        self.token = keys.alive(cell, keys.service("executor", self.side))
 
     def run(self, primitive: str, params: Mapping[str, Any], role: str = DEFAULT_ROLE) -> NodeResult:
         lost = threading.Event()
@@ -114,7 +114,7 @@ class BusExecutor:
                 "failure",
                 f"executor-{self.side} was lost (its liveliness token went away) "
                 f"while it ran {primitive} (execution {ex_id})",
-                outputs={"lost_executor": f"executor-{self.side}"},
+                outputs={"lost_executor": keys.service("executor", self.side)},
             )
         return NodeResult(
             "failure",

@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         emb = vocabulary.embodiment_for(args.embodiment, args.cell, args.period_ms * 1e-3 or 1e-3)
     except ValueError as e:
         p.error(str(e))
-    name = f"executor-{emb.side}"
+    name = keys.service("executor", emb.side)
     log = common.log.setup(name, args.log_level)
     stop = stop_event()
     with zenoh.open(config_from_args(args)) as session:

@@ -138,7 +138,7 @@ class ExecutorService:
         self.hold_s = hold_s
         self._work = vocabulary.embodiment.queries
         self.side = vocabulary.embodiment.side
-        self.name = f"executor-{self.side}"
+        self.name = keys.service("executor", self.side)
         self.feedback_every = max(1, int(feedback_every))
         self.tare_timeout_s = tare_timeout_s
         self.bus = Bus(session)

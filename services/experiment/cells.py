@@ -33,7 +33,7 @@ COMPOSE_FILE = ROOT / "deploy" / "compose.yaml"
 SIDE = "right"
 EMBODIMENT = f"torso/{SIDE}"
 #: The compose services of one grasp cell (the right arm only: the chapter's grasps are one-handed).
-SERVICES = ("sim", "perception", f"arm-{SIDE}", f"hand-{SIDE}", f"executor-{SIDE}")
+SERVICES = ("sim", "perception", *(keys.service(k, SIDE) for k in keys.SIDE_SERVICES))
 #: Their liveliness names (``keys.alive(cell, name)``).
 ALIVE_NAMES = SERVICES
 #: Wall seconds for a cell's services to come up (five processes importing MuJoCo on shared cores).

@@ -163,7 +163,7 @@ class HandService:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    name = f"hand-{args.side}"
+    name = keys.service("hand", args.side)
     log = logs.setup(name, args.log_level)
     stop = stop_event()
     driver = HandDriver(build_cell(args.cell_model), args.side)

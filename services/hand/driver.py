@@ -34,6 +34,7 @@ import math
 import mujoco
 import numpy as np
 
+from common import keys
 from common.geometry import clip
 from common.messages import DriverEvent, FingerState, HandCommand, HandHwCommand, HandHwState, HandState
 from services.hand import hands
@@ -128,7 +129,7 @@ class HandDriver:
         self.layout: HandLayout = hands.bind(model, side)
         self.kind = self.layout.kind
         self.side = side
-        self.source = f"hand-{side}"
+        self.source = keys.service("hand", side)
         self.params = params or DriverParams()
         self.kin = TactileKinematics(model, self.layout)
         self._levers = {f: [self.kin.pad_lever(f, a) for a in self.layout.finger_acts[f]]

@@ -329,11 +329,11 @@ class SimService:
                                                       period_ns=self.period_ns, mode=self.mode))
         for side in w.arms:
             key = keys.hw_arm_state(self.cell, side)
-            if f"arm-{side}" in members or self.bus.has_subscribers(key, ArmHwState):
+            if keys.service("arm", side) in members or self.bus.has_subscribers(key, ArmHwState):
                 self.bus.put(key, w.arm_hw_state(side))
         for side in w.hands:
             key = keys.hw_hand_state(self.cell, side)
-            if f"hand-{side}" in members or self.bus.has_subscribers(key, HandHwState):
+            if keys.service("hand", side) in members or self.bus.has_subscribers(key, HandHwState):
                 self.bus.put(key, w.hand_hw_state(side))
         every = self.args.truth_every
         if every > 0 and (w.tick - self._reset_tick) % every == 0:  # counted from the reset: a trial repeats
