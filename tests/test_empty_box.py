@@ -608,6 +608,15 @@ def test_the_object_where_the_last_grasp_failed_is_taken_last(cell):
     assert once.outputs["avoided"] == [pytest.approx(again)]
     earlier = _detect(cell, _Port(reply), pick="random", avoid_earlier=[missed], **BOX).outputs
     assert earlier["centroid"][:2] == pytest.approx(left.centroid[:2])  # an earlier place alone counts too
+    # a place off the box by more than the radius (the back-off out of a failed carry, over the place pose)
+    # is dropped and takes no room from the three the look keeps; one nearer the walls counts
+    off_box = (0.5, BOX["bounds_min"][1] - 0.16, 1.0)
+    by_wall = (0.5, BOX["bounds_max"][1] + AVOID_RADIUS_M / 2, 0.9)
+    out = _detect(cell, _Port(reply), pick="random", avoid_position=off_box, avoid_earlier=spots[-3:],
+                  **BOX).outputs
+    assert out["avoided"] == [pytest.approx(q) for q in spots[-3:]]
+    out = _detect(cell, _Port(reply), pick="random", avoid_position=by_wall, avoid_earlier=[off_box], **BOX)
+    assert out.outputs["avoided"] == [pytest.approx(by_wall)]
     with pytest.raises(ParamError, match=r"avoid_earlier\[1\]\[1\] = nan: not a finite number"):
         _detect(cell, _Port(reply), avoid_earlier=[missed, [0.4, float("nan"), 0.9]], **BOX)
     with pytest.raises(ParamError, match=r"avoid_earlier\[0\] = \[0.4, 0.9\]: expected 3 values, got 2"):

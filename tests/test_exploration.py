@@ -135,6 +135,29 @@ def test_exploration_takes_a_failed_place_last_when_it_feels_no_other():
 
 
 @pytest.mark.slow
+def test_exploration_that_passes_by_every_object_takes_the_one_that_failed_longest_ago():
+    """Every object felt lies where a grasp failed: the sweep takes the one whose latest failure is the
+    oldest, not the first it felt (over the bus a sponge by a wall, felt first, was taken 9 looks running
+    while two other objects were passed by, Dec. 24).  Compact objects: a long one is felt farther than
+    ``avoid_radius_m`` from where its grasp began along another row."""
+    kinds = ("tennis_ball", "rubber_duck")
+    cell = _cell_with(*kinds)
+    first, _, prim = _explore(cell)
+    a = tuple(first.outputs["approach"][:3])
+    second, _, _ = _explore(cell, avoid_position=a)
+    b = tuple(second.outputs["approach"][:3])
+    kind_a = _nearest_kind(cell, kinds, first.outputs["approach"], prim)[0]
+    kind_b = _nearest_kind(cell, kinds, second.outputs["approach"], prim)[0]
+    assert kind_a != kind_b, (a, b)
+    for older, newer, kind in ((a, b, kind_a), (b, a, kind_b)):
+        out, _, prim = _explore(cell, avoid_earlier=[older], avoid_position=newer)
+        assert out.event == "found" and "taken last" in out.message, out.message
+        got, gap = _nearest_kind(cell, kinds, out.outputs["approach"], prim)
+        assert got == kind and gap < APPROACH_TOL_M, (older, newer, out.outputs["approach"])
+        assert prim.measurements["passed"] >= 2.0
+
+
+@pytest.mark.slow
 def test_exploration_of_an_empty_box_sweeps_all_of_it_then_none_left():
     cell = _cell_with()
     out, inputs, _ = _explore(cell)

@@ -143,13 +143,22 @@ AVOID_RADIUS_M = 0.04
 AVOID_MEMORY = 3
 
 
-def avoided_places(earlier, position, radius_m: float) -> list[tuple[float, ...]]:
+def avoided_places(earlier, position, radius_m: float, bounds=None) -> list[tuple[float, ...]]:
     """The places a look takes last: ``earlier`` (the last look's ``avoided``) then ``position`` (where the
     last grasp failed; None: none), the :data:`AVOID_MEMORY` latest, a place within half ``radius_m`` (x, y)
-    of a later one dropped; each (3,) m, base frame."""
+    of a later one dropped; each (3,) m, base frame, oldest first.
+
+    ``bounds`` ((3,), (3,)) m: where the look looks; a place farther than ``radius_m`` (x, y) outside them is
+    dropped first, so that it does not take the memory's room.  (The plan's back-off out of a failed carry
+    begins over the place pose, outside the box; over the bus such a place pushed out one of the three
+    objects a sweep kept failing on, Dec. 24.)
+    """
     places = list(earlier)  # tuples of floats, made so by make_params
     if position is not None:
         places.append(position)
+    if bounds is not None:
+        lo, hi = np.asarray(bounds[0][:2], dtype=float), np.asarray(bounds[1][:2], dtype=float)
+        places = [q for q in places if math.dist(q[:2], np.clip(q[:2], lo, hi)) <= radius_m]
     kept: list[tuple[float, ...]] = []
     for q in reversed(places):
         if all(math.dist(q[:2], k[:2]) >= radius_m / 2 for k in kept):
@@ -590,7 +599,8 @@ class DetectObjects(_Asking):
     def avoided(self) -> list[tuple[float, ...]]:
         """The places taken last (the ``avoided`` output): see :func:`avoided_places`."""
         p = self.params
-        return avoided_places(p.avoid_earlier, p.avoid_position, p.avoid_radius_m)
+        return avoided_places(p.avoid_earlier, p.avoid_position, p.avoid_radius_m,
+                              (p.bounds_min, p.bounds_max))
 
     def _avoided_last(self, objects: list[ObjectCluster], order: np.ndarray) -> list[int]:
         """``order`` (indices into ``objects``) with those near a place of :meth:`avoided` (any of their

@@ -342,8 +342,10 @@ class _Exploration:
         self.found: tuple[np.ndarray, str] | None = None
         self.resume: str | None = None  # the leg a floor contact interrupted, to go on with after the lift
         # where the last grasps failed: an object felt there is taken only if the sweep finds no other
-        self.avoided = avoided_places(p.avoid_earlier, p.avoid_position, p.avoid_radius_m)
-        self.fallback: tuple[np.ndarray, str] | None = None
+        self.avoided = avoided_places(p.avoid_earlier, p.avoid_position, p.avoid_radius_m,
+                                      (p.bounds_min, p.bounds_max))
+        # the objects passed by: ((index in ``avoided`` of their latest failure, order felt), point, what)
+        self.passed_by: list[tuple[tuple[int, int], np.ndarray, str]] = []
         self.passed = 0  # contacts passed by near an avoided place
         start = np.array([self.lo[0], self.rows[0], self.top_hand_z])
         descent = self.top_hand_z - (self.floor + self.tip) + 2 * p.object_height_m
@@ -471,14 +473,23 @@ class _Exploration:
         """An object felt at ``point`` (3,) within ``avoid_radius_m`` (x, y) of where a last grasp failed:
         kept for the end of the sweep (a still world fails the same grasp the same way: over the bus, one
         sponge was felt and missed 30 looks running, Dec. 24) and passed by; True then."""
-        if not any(math.dist(point[:2], q[:2]) < self.p.avoid_radius_m for q in self.avoided):
+        near = [i for i, q in enumerate(self.avoided) if math.dist(point[:2], q[:2]) < self.p.avoid_radius_m]
+        if not near:
             return False
         self.passed += 1
         self.owner.measurements["passed"] = float(self.passed)
-        if self.fallback is None:
-            self.fallback = (point, f"{result.outputs.get('sensor', '?')} contact {where}, "
-                                    "taken last (a grasp failed there)")
+        what = f"{result.outputs.get('sensor', '?')} contact {where}, taken last (a grasp failed there)"
+        self.passed_by.append(((max(near), self.passed), point, what))
         return True
+
+    def _fallback(self) -> tuple[np.ndarray, str] | None:
+        """With every object felt passed by, the one whose latest failure is the oldest (the first felt of
+        those): the first felt would be taken every time, and a still world fails it the same way (over the
+        bus, a sponge by a wall was taken 9 looks running, two other objects passed by, Dec. 24)."""
+        if not self.passed_by:
+            return None
+        _, point, what = min(self.passed_by, key=lambda c: c[0])
+        return point, what
 
     def _object(self, tick: Tick, point: np.ndarray, result: Outcome, where: str) -> Commands:
         """Retreat, then ``found`` over the object felt at ``point`` (:meth:`_object_point`)."""
@@ -492,7 +503,7 @@ class _Exploration:
 
     def _result(self, tick: Tick) -> Outcome:
         self.owner.measurements["explored_m"] = self.explored
-        found = self.found if self.found is not None else self.fallback
+        found = self.found if self.found is not None else self._fallback()
         if found is None:
             return Outcome("none_left", f"exploration: {len(self.rows)} rows swept "
                            f"({self.explored:.2f} m), no contact over the floor",
