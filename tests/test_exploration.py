@@ -137,7 +137,7 @@ def test_exploration_takes_a_failed_place_last_when_it_feels_no_other():
 @pytest.mark.slow
 def test_exploration_that_passes_by_every_object_takes_the_one_that_failed_longest_ago():
     """Every object felt lies where a grasp failed: the sweep takes the one whose latest failure is the
-    oldest, not the first it felt (over the bus a sponge by a wall, felt first, was taken 9 looks running
+    oldest, not the first it felt (over the bus a sponge by a wall, felt first, was taken 8 looks running
     while two other objects were passed by, Dec. 24).  Compact objects: a long one is felt farther than
     ``avoid_radius_m`` from where its grasp began along another row."""
     kinds = ("tennis_ball", "rubber_duck")

@@ -485,7 +485,7 @@ class _Exploration:
     def _fallback(self) -> tuple[np.ndarray, str] | None:
         """With every object felt passed by, the one whose latest failure is the oldest (the first felt of
         those): the first felt would be taken every time, and a still world fails it the same way (over the
-        bus, a sponge by a wall was taken 9 looks running, two other objects passed by, Dec. 24)."""
+        bus, a sponge by a wall was taken 8 looks running, two other objects passed by, Dec. 24)."""
         if not self.passed_by:
             return None
         _, point, what = min(self.passed_by, key=lambda c: c[0])
