@@ -60,7 +60,8 @@ class BusExecutor:
         self.last_execution_id = ""
         self.on_start = on_start or (lambda _id: None)
         self.resume = resume
-        self.token = keys.alive(cell, keys.service("executor", self.side))
+        self.name = keys.service("executor", self.side)
+        self.token = keys.alive(cell, self.name)
 
     def run(self, primitive: str, params: Mapping[str, Any], role: str = DEFAULT_ROLE) -> NodeResult:
         lost = threading.Event()
@@ -97,7 +98,7 @@ class BusExecutor:
                     abort=lost,
                 )
         except (TimeoutError, RuntimeError, codec.CodecError) as e:
-            return NodeResult("failure", f"executor-{self.side} did not take {primitive}: {e}")
+            return NodeResult("failure", f"{self.name} did not take {primitive}: {e}")
         finally:
             watch.undeclare()
         if not answer.accepted:
@@ -112,9 +113,9 @@ class BusExecutor:
         if lost.is_set():
             return NodeResult(
                 "failure",
-                f"executor-{self.side} was lost (its liveliness token went away) "
+                f"{self.name} was lost (its liveliness token went away) "
                 f"while it ran {primitive} (execution {ex_id})",
-                outputs={"lost_executor": keys.service("executor", self.side)},
+                outputs={"lost_executor": self.name},
             )
         return NodeResult(
             "failure",

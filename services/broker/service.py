@@ -246,7 +246,8 @@ class Broker:
             return st
         if st.state == "unknown":
             return (
-                f"executor-{side_of(embodiment)} has no record of execution {pending} (it restarted?): "
+                f"{keys.service('executor', side_of(embodiment))} has no record of execution {pending} "
+                "(it restarted?): "
                 "the primitive may have half run, so it is not run again"
             )
         self.log.info("plan: execution %s is %s", pending, st.state)

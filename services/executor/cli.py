@@ -165,7 +165,8 @@ def attach_execution(session: zenoh.Session, cell: str, side: str, execution_id:
                        ExecutionStatus, timeout_s=10.0)
         if st.state == "unknown":
             return RunReply(accepted=False, execution_id=execution_id, stamp_ns=st.stamp_ns,
-                            reason=f"executor-{side} has no record of execution {execution_id}"), None
+                            reason=f"{keys.service('executor', side)} has no record of execution "
+                                   f"{execution_id}"), None
         return RunReply(accepted=True, execution_id=execution_id, stamp_ns=st.stamp_ns), st.result
 
     return _await_result(session, cell, side, execution_id, status, wall_timeout_s, on_feedback, abort)

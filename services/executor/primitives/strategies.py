@@ -344,9 +344,9 @@ class _Exploration:
         # where the last grasps failed: an object felt there is taken only if the sweep finds no other
         self.avoided = avoided_places(p.avoid_earlier, p.avoid_position, p.avoid_radius_m,
                                       (p.bounds_min, p.bounds_max))
-        # the objects passed by: ((index in ``avoided`` of their latest failure, order felt), point, what)
-        self.passed_by: list[tuple[tuple[int, int], np.ndarray, str]] = []
-        self.passed = 0  # contacts passed by near an avoided place
+        # the contacts passed by near an avoided place, as felt: (index in ``avoided`` of the latest failure
+        # there, point, what)
+        self.passed_by: list[tuple[int, np.ndarray, str]] = []
         start = np.array([self.lo[0], self.rows[0], self.top_hand_z])
         descent = self.top_hand_z - (self.floor + self.tip) + 2 * p.object_height_m
         self._begin("descend", tick, (0.0, 0.0, -1.0), descent, approach=_pose(start, self.rot))
@@ -476,10 +476,9 @@ class _Exploration:
         near = [i for i, q in enumerate(self.avoided) if math.dist(point[:2], q[:2]) < self.p.avoid_radius_m]
         if not near:
             return False
-        self.passed += 1
-        self.owner.measurements["passed"] = float(self.passed)
         what = f"{result.outputs.get('sensor', '?')} contact {where}, taken last (a grasp failed there)"
-        self.passed_by.append(((max(near), self.passed), point, what))
+        self.passed_by.append((max(near), point, what))
+        self.owner.measurements["passed"] = float(len(self.passed_by))
         return True
 
     def _fallback(self) -> tuple[np.ndarray, str] | None:
@@ -488,7 +487,7 @@ class _Exploration:
         bus, a sponge by a wall was taken 8 looks running, two other objects passed by, Dec. 24)."""
         if not self.passed_by:
             return None
-        _, point, what = min(self.passed_by, key=lambda c: c[0])
+        _, point, what = min(self.passed_by, key=lambda c: c[0])  # min keeps the first of equals
         return point, what
 
     def _object(self, tick: Tick, point: np.ndarray, result: Outcome, where: str) -> Commands:
