@@ -17,7 +17,7 @@ import pytest
 from common.geometry import quat_to_rot, rot_to_quat
 from services.experiment import protocol, results
 from services.experiment.cli import select_trials
-from services.experiment.harness import Harness, Progress, eta_text
+from services.experiment.harness import Harness, Progress, eta_text, wall_estimate_s
 from services.experiment.trial import CellDied, TrialRecorder, in_hand, judge, stop_live_recorders, verdict
 from tests.zenoh_helpers import peer, router
 
@@ -102,6 +102,9 @@ def test_the_cli_refuses_a_value_out_of_bounds_naming_it(tmp_path, capsys):
     for period in ("1", "11"):
         assert cli.main(["experiment", "grasp", "--period-ms", period, "-o", str(tmp_path / "run")]) == 2
         assert f"--period-ms {period}: not in [2, 10] ms" in capsys.readouterr().err
+    for budget in ("0", "-5", "nan"):
+        assert cli.main(["experiment", "grasp", "--budget-min", budget, "-o", str(tmp_path / "run")]) == 2
+        assert f"--budget-min {float(budget)}: not a positive number of minutes" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()  # refused before anything was written
 
 
@@ -381,6 +384,67 @@ def test_a_trial_that_cannot_be_run_is_recorded_as_error_without_a_restart(tmp_p
     (rec,) = h.run()
     assert rec["outcome"] == "error" and "no such scenario" in rec["message"]
     assert h.restarts == 0 and cell.restarted == 0 and rec["restarts"] == 0
+
+
+# ------------------------------------------------------------------ a wall-time budget
+
+
+def test_a_trials_wall_estimate_is_its_conditions_median_else_its_experiments_longest():
+    ts = {t.condition: t for t in protocol.trials("grasp", 1, 0, ("ball",))}
+    rec = [results.record(ts["robust"], 0, _result("stable", wall_s=w), 1) for w in (10.0, 30.0, 200.0)]
+    rec += [results.record(ts["naive"], 0, _result("stable", wall_s=50.0), 1),
+            results.error_record(ts["naive+error"], 0, "sim went away", 3)]
+    other = protocol.trials("unscrew", 1, 0)[0]
+    rec.append(results.record(other, 0, _result("stable", wall_s=900.0), 1))
+    assert wall_estimate_s(rec, ts["robust"]) == 30.0  # the median: one long trial does not make it
+    assert wall_estimate_s(rec, ts["naive"]) == 50.0
+    assert wall_estimate_s(rec, ts["robust+error"]) == 50.0  # none of its own: the longest other's
+    assert wall_estimate_s(rec[3:4], ts["naive+error"]) == 50.0  # an error record has no wall time
+    assert wall_estimate_s([], ts["robust"]) is None and wall_estimate_s(rec[-1:], ts["robust"]) is None
+
+
+class ClockRunner(FakeRunner):
+    """Each trial takes ``walls[condition]`` seconds of a fake clock, its record's wall time too."""
+
+    def __init__(self, cell, walls: dict[str, float], clock: list[float], lock, ran):
+        super().__init__(cell, {}, lock, ran)
+        self.walls, self.clock = walls, clock
+
+    def run(self, trial: protocol.Trial) -> dict:
+        with self.lock:
+            self.ran.append((self.clock[0], trial.id))
+            self.clock[0] += self.walls[trial.condition]
+        return _result("stable", wall_s=self.walls[trial.condition])
+
+
+def test_a_budget_starts_only_the_trials_expected_to_end_within_it_and_leaves_the_rest(tmp_path):
+    ts = protocol.trials("grasp", 3, 0, ("ball",), ("robust", "naive"))  # robust, naive, robust, ...
+    clock, lock, ran = [0.0], threading.Lock(), []
+    out = io.StringIO()
+    notes = []
+    h = Harness(ts, [FakeCell("exp0")], lambda c: ClockRunner(c, {"robust": 100.0, "naive": 10.0}, clock,
+                                                              lock, ran),
+                None, tmp_path, {"experiment": "grasp"}, 0, Progress(len(ts), out=out, tty=False),
+                say=notes.append, budget_s=235.0, clock=lambda: clock[0])
+    recs = h.run()
+    # robust 00 (no estimate), naive 00 (robust's 100 s for want of its own), robust 01 and naive 01 fit;
+    # robust 02 (100 s, 15 s left) is left, and naive 02 (10 s) after it still fits
+    assert [tid for _, tid in ran] == [t.id for t in ts if t.id != "grasp/robust/ball/02"]
+    assert [t.id for t in h.left] == ["grasp/robust/ball/02"] and clock[0] <= 235.0
+    assert notes == ["grasp/robust/ball/02 left for --resume: it takes about 1m40s, 0m15s of the budget "
+                     "is left"]
+    saved = results.load(tmp_path / results.RESULTS_FILE)
+    assert sorted(r["id"] for r in saved["trials"]) == sorted(r["id"] for r in recs) and len(recs) == 5
+    assert out.getvalue().splitlines()[-1].startswith("trial 5/5 ")  # the left one is not waited for
+
+
+def test_with_the_budget_spent_no_trial_starts_even_one_with_no_estimate(tmp_path):
+    ts = protocol.trials("grasp", 1, 0, ("ball",), ("robust",))
+    clock, lock, ran = [0.0], threading.Lock(), []
+    h = Harness(ts, [FakeCell("exp0")], lambda c: ClockRunner(c, {"robust": 1.0}, clock, lock, ran), None,
+                tmp_path, {}, 0, Progress(1, out=io.StringIO(), tty=False), say=lambda _t: None,
+                budget_s=-1.0, clock=lambda: clock[0])
+    assert h.run() == [] and ran == [] and [t.id for t in h.left] == [ts[0].id]
 
 
 # ------------------------------------------------------------------ a run gone on with (--resume)

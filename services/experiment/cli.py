@@ -6,6 +6,7 @@
     mp experiment grasp --trials 1 --objects cylinder,stapler            # a few
     mp experiment grasp --seed 0 --trial grasp/robust+error/stapler/03   # one trial again, alone
     mp experiment grasp -o DIR --resume                                  # go on with a stopped run
+    mp experiment empty_box -o DIR --resume --budget-min 120             # only trials that end in 2 h
     mp experiment ablation --trials 10                                   # each correction on its own
     mp experiment report -o DIR                                          # report.md and plots again
 
@@ -13,7 +14,8 @@ By default the harness starts a Zenoh router and K cells (``exp0`` .. ``exp<K-1>
 ``deploy/compose.yaml`` on this machine, and stops them at the end.  ``--router EP`` uses a router whose
 cells are already up instead (``--cell-names``, or ``exp0`` ..), e.g. cells on other machines started with
 ``mp experiment cells --router EP --cells 2 --first 2`` there: the same run, spread over several machines.
-Exit code 0 when every trial was run (whatever its outcome), 1 when some could not be, 2 on bad usage.
+Exit code 0 when every trial was run (whatever its outcome) or left by ``--budget-min``, 1 when some could
+not be, 2 on bad usage.
 """
 
 from __future__ import annotations
@@ -76,6 +78,11 @@ def add_parser(subparsers) -> None:
                         "recorded, and those recorded as error); the same experiment and --seed")
     p.add_argument("--max-attempts", type=int, default=MAX_ATTEMPTS,
                    help="starts of a trial whose cell keeps dying before it is recorded as error")
+    p.add_argument("--budget-min", type=float, default=None, metavar="MIN",
+                   help="wall minutes from when the cells are up: start only the trials expected to end "
+                        "within them (the median wall time of their condition's trials so far), leave the "
+                        "rest for --resume (a blind empty_box trial takes 50-220 min, and a trial cut short "
+                        "is not recorded)")
     p.add_argument("--period-ms", type=int, default=protocol.PERIOD_MS,
                    help=f"the cells' control period, ms, {PERIOD_MIN_MS} to {PERIOD_MAX_MS} (default "
                         f"{protocol.PERIOD_MS}): fewer ticks a sim second, so less wall time a trial")
@@ -132,6 +139,9 @@ def main(args: argparse.Namespace) -> int:
     if args.cells < 1 or args.max_attempts < 1 or (args.looks is not None and args.looks < 1):
         say(f"--cells {args.cells}, --max-attempts {args.max_attempts} and --looks {args.looks} must be at "
             "least 1")
+        return 2
+    if args.budget_min is not None and not args.budget_min > 0:  # (NaN too)
+        say(f"--budget-min {args.budget_min}: not a positive number of minutes")
         return 2
     if not PERIOD_MIN_MS <= args.period_ms <= PERIOD_MAX_MS:
         say(f"--period-ms {args.period_ms}: not in [{PERIOD_MIN_MS}, {PERIOD_MAX_MS}] ms")
@@ -238,10 +248,12 @@ def run(args: argparse.Namespace, trials: list[protocol.Trial], out: Path, n_cel
             harness = Harness(trials, cells, lambda c: TrialRunner(session, endpoint, c.cell, out / "traces",
                                                                     out / "logs", looks=args.looks),
                               session, out, header, args.seed, Progress(len(trials)),
-                              max_attempts=args.max_attempts, say=say, records=kept)
+                              max_attempts=args.max_attempts, say=say, records=kept,
+                              budget_s=None if args.budget_min is None else args.budget_min * 60.0)
             records = harness.run()
+            left = f", {len(harness.left)} left for --resume by the budget" if harness.left else ""
             say(f"{len(records)} trials, {sum(r['success'] for r in records)} successes, "
-                f"{harness.restarts} cell restart(s)")
+                f"{harness.restarts} cell restart(s){left}")
             return 1 if any(r["outcome"] == "error" for r in records) else 0
     except KeyboardInterrupt:
         say("interrupted: stopping the cells")

@@ -6,12 +6,17 @@ trial (:class:`~services.experiment.trial.CellDied`) is restarted whole and the 
 (its record's ``restarts``) and for the run.  A cell that does not come back leaves its trial to the
 others and stops taking trials.  ``results.json`` is rewritten after every trial, so that a run cut
 short keeps what it measured.
+
+With a wall-time budget a worker starts only a trial expected to end within it (:func:`wall_estimate_s`):
+a trial of an hour or more cut short by the end of a machine's booking is an hour of two cores lost, since
+only a trial that ends is recorded.  The trials left are not recorded; ``--resume`` runs them later.
 """
 
 from __future__ import annotations
 
 import math
 import queue
+import statistics
 import sys
 import threading
 import time
@@ -37,6 +42,26 @@ class RunnerLike(Protocol):
     def run(self, trial: protocol.Trial) -> dict[str, Any]: ...
 
     def close(self) -> None: ...
+
+
+def wall_estimate_s(records: list[dict[str, Any]], trial: protocol.Trial) -> float | None:
+    """The wall seconds ``trial`` is expected to take: the median over the judged records of its experiment
+    and condition, else the longest such median of its experiment's other conditions (the blind
+    strategies' first run of exploration, whose looks sweep, takes longer than random's), else None.
+
+    Args:
+        records: trial records (:func:`results.record`), with ``metrics["wall_s"]`` where measured.
+        trial: the trial to run.
+    """
+    by_condition: dict[str, list[float]] = {}
+    for r in records:
+        wall = (r.get("metrics") or {}).get("wall_s")
+        if r.get("experiment") == trial.experiment and r.get("outcome") != "error" and wall:
+            by_condition.setdefault(r["condition"], []).append(float(wall))
+    medians = {c: statistics.median(w) for c, w in by_condition.items()}
+    if trial.condition in medians:
+        return medians[trial.condition]
+    return max(medians.values()) if medians else None
 
 
 def eta_text(seconds: float) -> str:
@@ -108,13 +133,18 @@ class Harness:
         say: where the harness's notes go (a restart, a cell lost).
         records: records of an earlier part of the same run, kept in ``results.json`` (``--resume``; the
             header's ``wall_s_before`` and ``restarts_before`` add that part's wall time and restarts).
+        budget_s: wall seconds from now within which the trials started are expected to end (None: no
+            limit).  A trial with no estimate (no judged trial of its experiment yet) starts while any of
+            the budget is left; one expected to end after it is left (:attr:`left`).
+        clock: monotonic seconds (the tests' own clock).
     """
 
     def __init__(self, trials: list[protocol.Trial], cells: list[CellLike],
                  make_runner: Callable[[CellLike], RunnerLike], session, out_dir: Path,
                  header: dict[str, Any],
                  run_seed: int, progress: Progress, max_attempts: int = MAX_ATTEMPTS,
-                 say: Callable[[str], None] | None = None, records: list[dict[str, Any]] | None = None):
+                 say: Callable[[str], None] | None = None, records: list[dict[str, Any]] | None = None,
+                 budget_s: float | None = None, clock: Callable[[], float] = time.monotonic):
         self.cells, self.make_runner, self.session = cells, make_runner, session
         self.out_dir, self.header, self.run_seed, self.progress = out_dir, header, run_seed, progress
         self.max_attempts = max_attempts
@@ -128,7 +158,10 @@ class Harness:
         self.lost_cells: list[str] = []
         self.stop = threading.Event()
         self._lock = threading.Lock()
+        self.clock = clock
         self.t0 = time.monotonic()
+        self.deadline = None if budget_s is None else clock() + budget_s
+        self.left: list[protocol.Trial] = []  # not started: expected to end after the budget
 
     # -------------------------------------------------------------- results
 
@@ -192,6 +225,8 @@ class Harness:
                     trial = self.pending.get_nowait()
                 except queue.Empty:
                     return
+                if not self._fits(trial):
+                    continue
                 rec, runner = self._attempt(cell, runner, trial)
                 if rec is not None:
                     self._add(rec)
@@ -201,8 +236,27 @@ class Harness:
             if runner is not None:
                 runner.close()
 
+    def _fits(self, trial: protocol.Trial) -> bool:
+        """Whether ``trial`` is expected to end within the budget (:func:`wall_estimate_s`); when not, it
+        is left (:attr:`left`) and said so."""
+        if self.deadline is None:
+            return True
+        with self._lock:
+            estimate = wall_estimate_s(self.records, trial)
+        left_s = self.deadline - self.clock()
+        if (estimate or 0.0) <= left_s:
+            return True
+        with self._lock:
+            self.left.append(trial)
+            self.progress.total -= 1  # the time left counts the trials that will run
+        took = "an unknown time" if estimate is None else f"about {eta_text(estimate)}"
+        self.say(f"{trial.id} left for --resume: it takes {took}, {eta_text(max(left_s, 0.0))} of the "
+                 "budget is left")
+        return False
+
     def run(self) -> list[dict[str, Any]]:
-        """Every trial, on every cell at once; the records (also in ``results.json``)."""
+        """Every trial (but those :attr:`left` by the budget), on every cell at once; the records (also in
+        ``results.json``)."""
         workers = [threading.Thread(target=self._work, args=(c,), name=f"worker-{c.cell}", daemon=True)
                    for c in self.cells]
         for w in workers:
