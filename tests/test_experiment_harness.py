@@ -520,6 +520,26 @@ def test_a_part_stopped_short_counts_the_trials_it_ran_and_the_next_part_correct
     assert len(kept) == 2 and len(left) == 1
 
 
+def test_a_part_that_recorded_no_trial_is_not_listed_by_the_next(tmp_path):
+    from services.experiment.cli import resume
+
+    ts = protocol.trials("grasp", 1, 0, ("ball", "mug"), ("robust",))
+    _first_part(tmp_path, ts[:1], {})
+    args = ResumeArgs()
+    args.output = tmp_path
+    header = {"experiment": "grasp", "run_seed": 0, "command": "mp experiment grasp --resume",
+              "commit": "bbb", "started": "2026-12-19T00:00:00Z", "planned": len(ts)}
+    header, kept, _ = resume(args, tmp_path, header, ts)
+    lock = threading.Lock()
+    h = Harness([], [FakeCell("exp0")], lambda c: FakeRunner(c, {}, lock, []), None, tmp_path, header, 0,
+                Progress(0, out=io.StringIO(), tty=False), say=lambda _t: None, records=kept)
+    h._save()  # stopped before its first trial ended
+    header = {**header, "commit": "ccc", "started": "2026-12-20T00:00:00Z"}
+    header, _, left = resume(args, tmp_path, header, ts)
+    assert [(p["commit"], p["trials"]) for p in header["parts"]] == [("aaa", 1), ("ccc", 0)]
+    assert [t.id for t in left] == [ts[1].id] and header["wall_s_before"] > 0.0
+
+
 def test_resume_refuses_another_experiment_or_seed_and_a_missing_run(tmp_path):
     from services.experiment.cli import resume
 

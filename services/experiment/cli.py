@@ -191,8 +191,8 @@ def resume(args: argparse.Namespace, out: Path, header: dict, trials: list[proto
     """(header, records kept, trials left) of a run in ``out`` gone on with; ValueError naming a mismatch.
 
     A trial recorded as ``error`` (its cell kept dying) runs again; every other record is kept.  The header
-    keeps the first part's start and lists each part's command and commit under ``parts``; ``wall_s``
-    adds up over the parts.
+    keeps the first part's start and lists each part's command and commit under ``parts`` (but those that
+    recorded no trial); ``wall_s`` adds up over the parts.
     """
     if args.output is None:
         raise ValueError("--resume: give the run's directory with -o DIR")
@@ -211,8 +211,10 @@ def resume(args: argparse.Namespace, out: Path, header: dict, trials: list[proto
     # the part before ran what is kept less what the ones before it ran (a run saved before the harness
     # counted a part's trials as it went had the trials it was given there)
     earlier = sum(int(p.get("trials") or 0) for p in parts[:-1])
-    parts = [*parts[:-1], {**parts[-1], "trials": max(len(kept) - earlier, 0)},
-             {k: header[k] for k in ("command", "commit", "started")} | {"trials": 0}]
+    parts = [*parts[:-1], {**parts[-1], "trials": max(len(kept) - earlier, 0)}]
+    # a part stopped before its first trial ended (or that ran only errors) made none of the records
+    parts = [p for p in parts if p.get("trials") != 0] or parts[:1]
+    parts.append({k: header[k] for k in ("command", "commit", "started")} | {"trials": 0})
     header = {**header, "started": prior.get("started", header["started"]), "parts": parts,
               "period_ms": prior["period_ms"],
               "planned": len(kept) + len(left), "wall_s_before": float(prior.get("wall_s") or 0.0),
