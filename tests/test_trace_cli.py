@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import dataclasses
 import json
 
 import matplotlib
@@ -11,11 +12,12 @@ from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import breakup_chunk
+from mcap.writer import Writer
 
 from common import cli, codec, keys
 from common.messages import ArmState, ClockTick
 from services.recorder.reading import Trace
-from services.recorder.trace_cli import field_value
+from services.recorder.trace_cli import field_value, scan_spans
 from services.recorder.writer import McapRecorder
 
 matplotlib.use("Agg")
@@ -196,6 +198,50 @@ def test_streaming_read_matches_the_summary_read(trace_file):
     assert sorted(map(key, whole.messages())) == sorted(map(key, streamed.messages()))
     assert whole.metadata() == streamed.metadata()
     assert streamed.stop_reason == "end of file"
+
+
+def test_info_of_a_finished_file_reads_its_index_and_gives_what_a_scan_does(trace_file):
+    trace = Trace(str(trace_file))
+    assert len(_messages_per_chunk(trace_file)) >= 3, "the fixture must span several chunks"
+    spans = trace.spans()
+    assert spans is not None and spans == scan_spans(trace)
+    arm = next(cid for cid, c in trace.channels().items() if c.topic == ARM_KEY)
+    assert spans.channels[arm] == (N_ARM, T0_NS, T0_NS + (N_ARM - 1) * LOG_PERIOD_NS)
+    assert spans.publish == (0, (N_ARM - 1) * 2_000_000)
+
+
+def test_the_stamps_span_is_the_recorders_even_when_the_greatest_is_mid_file(tmp_path):
+    path = tmp_path / "reset.mcap"
+    rec = McapRecorder(str(path), {"cell": CELL}, chunk_size=2048)
+    for i in range(N_ARM):  # the sim reset mid-file: its greatest stamp is in a middle chunk
+        stamp = 10_000_000 * i if i < N_ARM // 2 else 2_000_000 * (i - N_ARM // 2)
+        m = dataclasses.replace(arm_state(i), stamp_ns=stamp)
+        rec.put_sample(ARM_KEY, str(codec.encoding(m)), codec.encode(m), T0_NS + i * LOG_PERIOD_NS)
+    rec.close()
+    trace = Trace(str(path))
+    spans = trace.spans()
+    assert spans is not None and spans == scan_spans(trace)
+    assert spans.publish == (0, 10_000_000 * (N_ARM // 2 - 1))
+
+
+def test_a_file_whose_run_end_has_no_stamps_span_is_scanned(capsys, tmp_path):
+    """A trace recorded before the recorder wrote the stamps' span (Dec. 2026) gives the same info."""
+    path = tmp_path / "old.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        cid = w.register_channel(ARM_KEY, "json", 0)
+        for i in range(N_ARM):
+            w.add_message(cid, log_time=T0_NS + i * LOG_PERIOD_NS, data=codec.encode(arm_state(i)),
+                          publish_time=arm_state(i).stamp_ns)
+        w.add_metadata("run_end", {"messages": str(N_ARM)})
+        w.finish()
+    trace = Trace(str(path))
+    assert not trace.truncated and trace.spans() is None
+    code, out, _ = run(capsys, "info", path, "--json")
+    info = json.loads(out)
+    assert code == 0 and info["messages"] == N_ARM
+    assert info["sim_time_span_s"] == pytest.approx((N_ARM - 1) * 2_000_000 / 1e9, abs=TIME_TOL_S)
 
 
 def test_field_value_paths():

@@ -18,10 +18,11 @@ import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, ChunkIndex, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -56,6 +57,19 @@ class ChannelInfo:
     schema_encoding: str
     schema_data: bytes
     metadata: dict[str, str]
+
+
+@dataclass(frozen=True)
+class Spans:
+    """What a finished file's summary and index tell of its messages (:meth:`Trace.spans`).
+
+    Attributes:
+        channels: channel id -> (message count, first log time, last log time), ns; channels with messages.
+        publish: (least, greatest) sim-stamped publish time, ns (a message's ``stamp_ns``; an unstamped
+            sample's publish time is its log time), or None when no message has one.
+    """
+    channels: dict[int, tuple[int, int, int]]
+    publish: tuple[int, int] | None
 
 
 @dataclass(frozen=True)
@@ -173,6 +187,36 @@ class Trace:
         s = self._summary
         return {cid: _channel_info(ch, s.schemas.get(ch.schema_id)) for cid, ch in s.channels.items()}
 
+    def spans(self) -> Spans | None:
+        """Counts and first and last times from the summary, reading only the chunks where each channel
+        begins and ends, and the stamps' span from the ``run_end`` metadata the recorder writes: a 2 h
+        trial's trace (840k messages, 160 MB) in a tenth of a second, where a scan takes 20-50 s.  None
+        for a truncated file, one without statistics or chunk index, or one whose ``run_end`` has no
+        stamps' span (written before the recorder wrote it): a scan of :meth:`messages` then."""
+        s = self._summary
+        if self.truncated or s is None or s.statistics is None or not s.chunk_indexes:
+            return None
+        end = dict(self.metadata()).get("run_end", {})
+        if "first_stamp_ns" not in end or "last_stamp_ns" not in end:
+            return None
+        try:
+            publish = None if end["first_stamp_ns"] == "" else (int(end["first_stamp_ns"]),
+                                                                 int(end["last_stamp_ns"]))
+        except ValueError:
+            return None
+        counts = {cid: n for cid, n in s.statistics.channel_message_counts.items() if n > 0}
+        with open(self.path, "rb") as f:
+            read = _ChunkCache(f)
+            channels = {}
+            for cid, n in counts.items():
+                having = [c for c in s.chunk_indexes if cid in c.message_index_offsets]
+                if not having:
+                    return None
+                first = _extreme(read, having, cid, min)
+                last = _extreme(read, having, cid, max)
+                channels[cid] = (n, first, last)
+        return Spans(channels, publish)
+
     def messages(self, topic_glob: str | None = None) -> Iterator[Record]:
         """Messages whose topic matches ``topic_glob`` (fnmatch; all when None).
 
@@ -195,3 +239,36 @@ class Trace:
                 if channel.id in wanted:
                     yield Record(channels[channel.id], msg.log_time, msg.publish_time, msg.sequence,
                                  bytes(msg.data))
+
+
+class _ChunkCache:
+    """The messages of a chunk, read once, from its index entry."""
+
+    def __init__(self, f):
+        self.f, self.read = f, {}
+
+    def __call__(self, ci: ChunkIndex) -> list[Message]:
+        if ci.chunk_start_offset not in self.read:
+            self.f.seek(ci.chunk_start_offset + 1 + 8)  # past the record's opcode and length
+            chunk = Chunk.read(ReadDataStream(self.f))
+            self.read[ci.chunk_start_offset] = [r for r in breakup_chunk(chunk) if isinstance(r, Message)]
+        return self.read[ci.chunk_start_offset]
+
+
+def _extreme(read: _ChunkCache, having: list[ChunkIndex], cid: int, pick) -> int:
+    """The least (``pick`` min) or greatest (max) log time of channel ``cid``: from the chunk that starts
+    (ends) first (last), and any other whose time range reaches past what that one held."""
+    if pick is min:
+        ordered = sorted(having, key=lambda c: c.message_start_time)
+        reaches = lambda c, t: c.message_start_time <= t  # noqa: E731
+    else:
+        ordered = sorted(having, key=lambda c: c.message_end_time, reverse=True)
+        reaches = lambda c, t: c.message_end_time >= t  # noqa: E731
+    best = None
+    for ci in ordered:
+        if best is not None and not reaches(ci, best):
+            break
+        times = [m.log_time for m in read(ci) if m.channel_id == cid]
+        if times:
+            best = pick([best, *times]) if best is not None else pick(times)
+    return best

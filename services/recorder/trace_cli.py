@@ -19,7 +19,7 @@ import json
 import sys
 from collections import defaultdict
 
-from services.recorder.reading import Record, Trace
+from services.recorder.reading import Record, Spans, Trace
 
 NS_PER_S = 1e9
 BRIEF_STRING_CHARS = 80  # --brief: longer strings (images) are shown as their length
@@ -126,8 +126,8 @@ def field_value(message, path: str):
 # ---------------------------------------------------------------- info
 
 
-def summarize(trace: Trace) -> dict:
-    """Metadata, channels (schema, count, rate) and duration of a trace."""
+def scan_spans(trace: Trace) -> Spans:
+    """:class:`Spans` by reading every message (a truncated file, or one without an index)."""
     first: dict[int, int] = {}
     last: dict[int, int] = {}
     counts: dict[int, int] = defaultdict(int)
@@ -140,6 +140,18 @@ def summarize(trace: Trace) -> dict:
         if rec.publish_time != rec.log_time:  # a sim-time stamp, not the wall-time fallback
             pub_first = rec.publish_time if pub_first is None else min(pub_first, rec.publish_time)
             pub_last = rec.publish_time if pub_last is None else max(pub_last, rec.publish_time)
+    return Spans({cid: (n, first[cid], last[cid]) for cid, n in counts.items()},
+                 None if pub_first is None else (pub_first, pub_last))
+
+
+def summarize(trace: Trace) -> dict:
+    """Metadata, channels (schema, count, rate) and duration of a trace: from its summary and index when
+    it has them (:meth:`Trace.spans`), else by reading every message."""
+    spans = trace.spans() or scan_spans(trace)
+    counts = {cid: n for cid, (n, _, _) in spans.channels.items()}
+    first = {cid: t for cid, (_, t, _) in spans.channels.items()}
+    last = {cid: t for cid, (_, _, t) in spans.channels.items()}
+    pub_first, pub_last = spans.publish or (None, None)
     start = min(first.values(), default=0)
     end = max(last.values(), default=0)
     channels = []

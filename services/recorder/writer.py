@@ -155,6 +155,7 @@ class McapRecorder:
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple, int] = {}
         self._sequence: Counter = Counter()
+        self._stamps: list[int] = []  # the least and greatest stamp_ns written, for run_end
         # monotonic ns of the first message since the last time-bound flush: a chunk mcap ended by
         # size in between only makes the next flush early, never late
         self._open_since_ns: int | None = None
@@ -287,7 +288,11 @@ class McapRecorder:
             self._write_raw(s, f"{cls.TYPE_NAME}: {e}")
             return
         stamp = obj.get("stamp_ns")  # sim time; an int by the type's check
-        publish = stamp if type(stamp) is int and stamp >= 0 else s.log_time_ns
+        stamped = type(stamp) is int and stamp >= 0
+        publish = stamp if stamped else s.log_time_ns
+        if stamped:
+            self._stamps = [min(self._stamps[0], stamp), max(self._stamps[1], stamp)] if self._stamps \
+                else [stamp, stamp]
         channel = self._channel((s.key, cls.TYPE_NAME), s.key, cls.TYPE_NAME, lambda: codec.json_schema(cls),
                                 JSON, {"zenoh_encoding": s.encoding})
         self._add(channel, s.key, s.log_time_ns, publish, s.payload)
@@ -365,8 +370,10 @@ class McapRecorder:
             self._open_since_ns = time.monotonic_ns()
 
     def _finish(self, end_metadata: dict[str, str]) -> None:
+        first, last = self._stamps or ("", "")  # (a reader's info takes the sim time span from them)
         end = {"messages": self.stats.total, "raw": self.stats.raw, "dropped": self.stats.dropped,
-               "excluded": self.stats.excluded, "end_wall_time_ns": time.time_ns(), **end_metadata}
+               "excluded": self.stats.excluded, "end_wall_time_ns": time.time_ns(),
+               "first_stamp_ns": first, "last_stamp_ns": last, **end_metadata}
         self._writer.add_metadata("run_end", {k: str(v) for k, v in end.items()})
         self._writer.finish()
 
