@@ -53,6 +53,27 @@ def test_the_error_conditions_use_the_chapters_error_and_ablation_isolates_each_
         assert only.params_dict() == {k: k == c for k in protocol.CORRECTIONS}
 
 
+def test_the_error_turned_about_the_object_is_the_grasp_experiments_error_trial_by_trial(tmp_path):
+    from services.experiment.trial import trial_error
+
+    ts = protocol.trials("grasp_error_at_object")
+    assert len(ts) == 2 * 10 * 10 and {t.condition for t in ts} == {"naive+error", "robust+error"}
+    assert all(t.spec.error == "sec_3_4_1" and t.spec.error_about == "object" for t in ts)
+    grasp = {(t.condition, t.object, t.index): t for t in protocol.trials("grasp")}
+    for t in ts[:20]:
+        twin = grasp[(t.condition, t.object, t.index)]
+        assert twin.spec.error_about == "hand"
+        assert (t.scenario_seed, t.approach_seed) == (twin.scenario_seed, twin.approach_seed)
+        assert trial_error(t) == trial_error(twin)  # the same draw, turned about another point
+    recs = [results.record(t, 0, _result("stable" if t.index % 2 else "not_lifted"), 1) for t in ts[:40]]
+    assert {r["error_about"] for r in recs} == {"object"}
+    doc = {"format": results.FORMAT, "experiment": "grasp_error_at_object", "trials": recs}
+    report = results.render_report(doc, results.plot(doc, tmp_path))
+    assert "## Table 3.3: overall results" in report and "about the point on its axis nearest" in report
+    assert "| robust+error | 10 | 10 | 50% | 59 | 41 | 59% |" in report
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == ["fig_3_16b.png", "table_3_3.png"]
+
+
 def test_seeds_are_paired_across_conditions_and_differ_across_trials_objects_and_runs():
     ts = protocol.trials("grasp", 3, run_seed=7)
     for obj in protocol.OBJECTS:

@@ -348,6 +348,33 @@ def test_a_given_error_offset_is_applied_as_it_is_whatever_the_seed_and_stamp():
         make_params(ApproachVector.Params, {"error_offset": [0.0, 0.0, 0.0]})
 
 
+def test_the_errors_turn_about_the_object_keeps_the_approach_line_through_it_and_about_the_hand_does_not():
+    """``error_about``: the same error turns the hand about its palm (the line misses the centroid by the
+    palm's height over it times the tilt's sine) or about the point on its axis nearest the centroid (the
+    line still through it, the position error aside)."""
+    from services.executor.primitives.strategies import ApproachVector
+
+    c = cluster(0.5, 0.0, 0.82)
+    centroid = np.array(c.centroid)
+    tilt = [0.2, -0.1, 0.05]  # rad about the hand's axes, no position error
+    miss = {}
+    for about in ("hand", "object"):
+        port = ScriptedPort(DetectReply(stamp_ns=1, clusters=(c,)))
+        out = run(ApproachVector, {"strategy": "vision", "error_offset": [0.0, 0.0, 0.0, *tilt],
+                                   "error_about": about, "pick": "nearest"}, port)[0].outcome
+        assert out.event == "found", out.message
+        a = np.array(out.outputs["approach"])
+        z = quat_to_rot(a[3:])[:, 2]
+        to_c = centroid - a[:3]
+        miss[about] = float(np.linalg.norm(to_c - z * (to_c @ z)))  # the centroid's distance from the line
+        assert math.acos(np.clip(-z[2], -1.0, 1.0)) == pytest.approx(np.linalg.norm(tilt[:2]), abs=0.01)
+    palm_over = FINGERTIP_M["barrett"] + 0.015 + 0.03  # the palm over the centroid before the turn, m
+    assert miss["object"] < 1e-9
+    assert miss["hand"] == pytest.approx(palm_over * math.sin(np.linalg.norm(tilt[:2])), rel=0.05)
+    with pytest.raises(ParamError, match="error_about = 'wrist'"):
+        make_params(ApproachVector.Params, {"error_about": "wrist"})
+
+
 def test_a_trials_error_is_drawn_from_its_own_seed_within_the_chapters_ranges():
     from services.experiment import protocol
     from services.experiment.trial import trial_error

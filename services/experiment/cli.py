@@ -8,6 +8,7 @@
     mp experiment grasp -o DIR --resume                                  # go on with a stopped run
     mp experiment empty_box -o DIR --resume --budget-min 120             # only trials that end in 2 h
     mp experiment ablation --trials 10                                   # each correction on its own
+    mp experiment grasp_error_at_object                                  # the error turned about the object
     mp experiment report -o DIR                                          # report.md and plots again
 
 By default the harness starts a Zenoh router and K cells (``exp0`` .. ``exp<K-1>``) of services from

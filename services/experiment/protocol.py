@@ -75,6 +75,7 @@ class Condition:
     params: tuple[tuple[str, Any], ...] = ()  # the primitive's parameters beyond its defaults
     objects: tuple[str, ...] | None = None  # None: every object of the experiment
     trials_scale: float = 1.0
+    error_about: str = "hand"  # approach_vector's error_about: the point the error's rotation turns about
 
     def params_dict(self) -> dict[str, Any]:
         return dict(self.params)
@@ -120,6 +121,12 @@ SPECS: dict[str, Experiment] = {e.name: e for e in (
         Condition("no_corrections", "grasp", ERROR, tuple((c, False) for c in CORRECTIONS)),
         *(_only(c) for c in CORRECTIONS),
         Condition("all_corrections", "grasp", ERROR),
+    ), "grasp_{object}"),
+    # beyond the chapter: the grasp's error conditions with the error's rotation about the object, not the
+    # palm (the chapter does not say which; approach_error): the same draws as grasp's, trial by trial
+    Experiment("grasp_error_at_object", OBJECTS, (
+        Condition("naive+error", "naive_grasp", ERROR, error_about="object"),
+        Condition("robust+error", "grasp", ERROR, error_about="object"),
     ), "grasp_{object}"),
     # Sec. 3.4.2: Table 3.4 (the eight bottles, without and with the reactive adaptation) and Table 3.5
     Experiment("unscrew", BOTTLES, (

@@ -69,7 +69,8 @@ def record(trial: protocol.Trial, run_seed: int, result: dict[str, Any], attempt
     return {"id": trial.id, "experiment": trial.experiment, "condition": trial.condition,
             "object": trial.object, "index": trial.index, "run_seed": run_seed,
             "seed": trial.scenario_seed, "approach_seed": trial.approach_seed, "scenario": trial.scenario,
-            "primitive": spec.primitive, "error": spec.error, "params": spec.params_dict(),
+            "primitive": spec.primitive, "error": spec.error, "error_about": spec.error_about,
+            "params": spec.params_dict(),
             "outcome": result["outcome"], "success": bool(result["success"]),
             "metrics": result.get("metrics", {}), "steps": result.get("steps", []),
             "trace": result.get("trace"), "cell": result.get("cell"), "attempts": attempts,
@@ -147,6 +148,11 @@ def pct(stable: int, n: int) -> str:
     return f"{100.0 * stable / n:.0f}%" if n else "-"
 
 
+#: The experiments reported with Table 3.3 and Fig. 3.16: grasp, and its error conditions turned about the
+#: object (their figures beside the chapter's error conditions).
+GRASP_TABLES = ("grasp", "grasp_error_at_object")
+
+
 def _conditions(experiment: str, records: list[dict[str, Any]]) -> list[str]:
     known = [c.name for c in protocol.EXPERIMENTS.get(experiment, ())]
     seen = {r["condition"] for r in records}
@@ -207,7 +213,7 @@ def render_report(doc: dict[str, Any], plots: list[str] | None = None) -> str:
         lines += _unscrew_tables(records, conds)
     elif experiment == "empty_box":
         lines += _box_tables(records, conds)
-    elif experiment == "grasp":
+    elif experiment in GRASP_TABLES:
         lines += _table_3_3(conds, counts)
         lines += _fig_3_16(records, conds)
         lines += _by_offset(records, conds)
@@ -256,7 +262,13 @@ def _criterion(experiment: str) -> str:
             f"the object's origin, in the hand frame, stays within {protocol.STABLE_REL_M * 100:.0f} cm of "
             f"where it was when the lift began (the hand rising at least {protocol.LIFT_MIN_M * 100:.0f} cm)."
             "  The error condition adds `approach_vector`'s `sec_3_4_1` error: U(0, 5) cm on each axis and "
-            "U(0, 15) deg about each axis, each with a random sign.")
+            "U(0, 15) deg about each axis, each with a random sign, "
+            + ("the rotation turning the hand about the point on its axis nearest the object's centroid "
+               "(`error_about: object`; the draws are the `grasp` experiment's, trial by trial)."
+               if experiment == "grasp_error_at_object" else
+               "the rotation turning the hand about its own origin, the palm (`error_about: hand`; the "
+               "chapter does not say about which point).")
+            )
 
 
 def _table_3_3(conds: list[str], counts: dict) -> list[str]:
@@ -518,11 +530,15 @@ def plot(doc: dict[str, Any], out_dir: Path) -> list[str]:
         return _plot_box(records, out_dir, plt)
     table = per_object(records)
     objects = _objects(records)
+    counts = tally(records)
+    conds = _conditions(experiment, records)
     names: list[str] = []
-    if experiment == "grasp":
+    if experiment in GRASP_TABLES:
         for tag, (naive, robust), title in (
                 ("a", ("naive", "robust"), "Grasping performance without error"),
                 ("b", ("naive+error", "robust+error"), "Grasping performance with error")):
+            if naive not in conds and robust not in conds:  # (a run of some conditions only)
+                continue
             fig, ax = plt.subplots(figsize=(9, 4))
             x = range(len(objects))
             for off, cond, colour in ((-0.2, naive, "tab:blue"), (0.2, robust, "tab:red")):
@@ -540,11 +556,9 @@ def plot(doc: dict[str, Any], out_dir: Path) -> list[str]:
             fig.savefig(out_dir / name, dpi=100)
             plt.close(fig)
             names.append(name)
-    counts = tally(records)
-    conds = _conditions(experiment, records)
     fig, ax = plt.subplots(figsize=(8, 4))
     ours = [100.0 * counts[c]["stable"] / max(counts[c]["stable"] + counts[c]["failures"], 1) for c in conds]
-    if experiment == "grasp":
+    if experiment in GRASP_TABLES:
         theirs = [pct_value(CHAPTER_TABLE_3_3.get(c)) for c in conds]
         ax.bar([i - 0.2 for i in range(len(conds))], ours, 0.4, label="this run", color="tab:green")
         ax.bar([i + 0.2 for i in range(len(conds))], theirs, 0.4, label="chapter (Table 3.3)",

@@ -551,7 +551,8 @@ class TrialRunner:
         steps, metrics, step, finish = self._begin(trial, abort)
 
         look = step("look", self._run(abort, "approach_vector", strategy="vision", seed=trial.approach_seed,
-                                      error_offset=trial_error(trial), above_m=ABOVE_M,
+                                      error_offset=trial_error(trial), error_about=spec.error_about,
+                                      above_m=ABOVE_M,
                                       timeout_s=APPROACH_VECTOR_S))
         if look.event != "found":
             return finish("no_approach")

@@ -90,6 +90,10 @@ class ApproachVectorParams:
         doc="an error given instead of drawn: (dx, dy, dz) m in the base frame, then a rotation vector "
             "(3,) rad about the hand's axes, as ``error``'s draws are; an experiment's trial draws it from "
             "its own seed, so that it runs again alone with the same error")
+    error_about: str = param("hand", choices=approach_error.PIVOTS,
+                             doc="the point the error's rotation turns the hand about: hand (its origin, the "
+                                 "palm) or object (the point on its axis nearest the object: vision's "
+                                 "centroid, else the fingertips' point clearance_m ahead); see the module")
     seed: int = param(0, lo=0, hi=2**31 - 1, doc="seed of the draws (with the tick's stamp)")
     pick: str = param("random", choices=PICKS,
                       doc="vision: which cluster (the chapter's: random; see detect_objects' pick)")
@@ -287,6 +291,14 @@ class ApproachVector(Primitive):
         """The hand position (3,) whose fingertips are ``clearance_m`` above ``point`` (3,)."""
         return point - rot[:, 2] * (self.fingertip + self.params.clearance_m)
 
+    def _pivot(self, hand: np.ndarray, rot: np.ndarray, centroid) -> np.ndarray | None:
+        """The point (3,) the error turns the hand about (``error_about``); None: the hand's origin."""
+        if self.params.error_about == "hand":
+            return None
+        if centroid is not None:
+            return approach_error.axis_point(hand, rot, np.asarray(centroid, dtype=float))
+        return hand + rot[:, 2] * (self.fingertip + self.params.clearance_m)
+
     def _found(self, hand: np.ndarray, rot: np.ndarray, what: str, **extra) -> Outcome:
         """``found`` with the hand pose (``hand`` (3,) m, ``rot`` (3, 3)), the chapter's error added."""
         given = self.params.error_offset
@@ -294,7 +306,7 @@ class ApproachVector(Primitive):
             dp, dr = approach_error.draw(self.rng, self.params.error)
         else:
             dp, dr = np.array(given[:3], dtype=float), np.array(given[3:], dtype=float)
-        hand, rot = approach_error.apply(hand, rot, dp, dr)
+        hand, rot = approach_error.apply(hand, rot, dp, dr, self._pivot(hand, rot, extra.get("centroid")))
         approach = _pose(hand, rot)
         above = _pose(hand + [0.0, 0.0, self.params.above_m], rot)
         centre = (np.array(self.params.bounds_min[:2]) + np.array(self.params.bounds_max[:2])) / 2
