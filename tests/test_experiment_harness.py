@@ -515,16 +515,23 @@ def test_resume_keeps_the_recorded_trials_and_runs_the_rest_and_the_errors(tmp_p
     assert [p["trials"] for p in saved["parts"]] == [1, 3]  # each part: the trials it ran
 
 
-def test_a_part_stopped_short_counts_the_trials_it_ran_and_the_next_part_corrects_an_old_count(tmp_path):
+def _second_part(tmp_path, ts):
+    """A first part ran ``ts[0]``; (args, header, kept, left) of a second, at commit bbb, over ``ts``."""
     from services.experiment.cli import resume
 
-    ts = protocol.trials("grasp", 1, 0, ("ball", "mug", "tape"), ("robust",))
     _first_part(tmp_path, ts[:1], {})
     args = ResumeArgs()
     args.output = tmp_path
     header = {"experiment": "grasp", "run_seed": 0, "command": "mp experiment grasp --resume",
               "commit": "bbb", "started": "2026-12-19T00:00:00Z", "planned": len(ts)}
-    header, kept, left = resume(args, tmp_path, header, ts)
+    return (args, *resume(args, tmp_path, header, ts))
+
+
+def test_a_part_stopped_short_counts_the_trials_it_ran_and_the_next_part_corrects_an_old_count(tmp_path):
+    from services.experiment.cli import resume
+
+    ts = protocol.trials("grasp", 1, 0, ("ball", "mug", "tape"), ("robust",))
+    args, header, kept, left = _second_part(tmp_path, ts)
     lock, ran = threading.Lock(), []
     h = Harness(left, [FakeCell("exp0")], lambda c: FakeRunner(c, {}, lock, ran), None, tmp_path, header, 0,
                 Progress(len(left), out=io.StringIO(), tty=False), say=lambda _t: None, records=kept)
@@ -545,12 +552,7 @@ def test_a_part_that_recorded_no_trial_is_not_listed_by_the_next(tmp_path):
     from services.experiment.cli import resume
 
     ts = protocol.trials("grasp", 1, 0, ("ball", "mug"), ("robust",))
-    _first_part(tmp_path, ts[:1], {})
-    args = ResumeArgs()
-    args.output = tmp_path
-    header = {"experiment": "grasp", "run_seed": 0, "command": "mp experiment grasp --resume",
-              "commit": "bbb", "started": "2026-12-19T00:00:00Z", "planned": len(ts)}
-    header, kept, _ = resume(args, tmp_path, header, ts)
+    args, header, kept, _ = _second_part(tmp_path, ts)
     lock = threading.Lock()
     h = Harness([], [FakeCell("exp0")], lambda c: FakeRunner(c, {}, lock, []), None, tmp_path, header, 0,
                 Progress(0, out=io.StringIO(), tty=False), say=lambda _t: None, records=kept)
