@@ -45,9 +45,10 @@ nodes:
     on: {found: take_out, cornered: to_push, none_left: success, max_visits: failure, default: failure}
   # vision: an object in a corner, where every approach puts an open finger on a wall's top (a tennis
   # ball: 16 grasps of 16, Dec. 2026), or along a wall with no grasp across it (a toy hammer), its way to the
-  # middle clear of the others: the hook's straight finger on its top rolls or slides it toward the box's
-  # middle, then the hand gets out and looks again.  Five pushes in a run at most (one for each object), then
-  # the grasp
+  # middle clear of the others; exploration: an object felt beyond where the open hand fits (a sponge in a
+  # corner: 12 looks running, never held, Dec. 25): the hook's straight finger on its top rolls or slides it
+  # toward the box's middle, then the hand gets out and looks again.  Five pushes in a run at most (one for
+  # each object), then the grasp
   - id: to_push
     primitive: transport
     max_visits: 5

@@ -726,3 +726,46 @@ def test_an_object_by_a_wall_is_pushed_off_it_and_then_taken_out():
     assert ("approach_vector", "cornered") in seen, seen
     assert where["after_push_x"] - HAMMER_BY_WALL[0] >= PUSHED_OFF_M, (where, seen)
     assert r["removed"] == 1, (r["message"], seen)
+
+
+#: The sponge where exploration's grasps failed 12 looks running over the bus (Dec. 24-25): against the +x
+#: wall, its length along the wall, 4 cm off the box's middle line (base x, y (m) and yaw (rad)).
+SPONGE_BY_WALL = (0.62, -0.037, math.pi / 2)
+
+
+@pytest.mark.slow
+def test_exploration_pushes_an_object_it_felt_in_a_corner_off_it_and_then_takes_it_out():
+    """The plan with the blind exploration: the sponge alone by the wall is felt beyond where the open hand
+    fits, so the look says ``cornered``, the slide pushes it toward the middle, and a later look's grasp
+    takes it out (without the push, its grasps from the nearest point where the hand fits closed beside
+    it, look after look)."""
+    from services.experiment.empty_box import run_empty_box
+
+    seen: list[tuple[str, str]] = []
+    where: dict[str, object] = {}
+
+    def prepare(cell):
+        m, d = cell.world.model, cell.world.data
+        x, y, yaw = SPONGE_BY_WALL
+        for i, ob in enumerate(cell.world.truth().objects):
+            j = m.body_jntadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, ob.name)]
+            adr, dof = m.jnt_qposadr[j], m.jnt_dofadr[j]
+            pose = [x, y, 0.7605, math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)] if "sponge" in ob.name \
+                else [0.3 + 0.1 * i, -0.45, 0.8, 1, 0, 0, 0]  # the others on the table, out of the box
+            d.qpos[adr:adr + 7] = pose
+            d.qvel[dof:dof + 6] = 0.0
+        mujoco.mj_forward(m, d)
+        cell.settle(0.5)
+        where["cell"] = cell
+
+    def on_node(name, res):
+        seen.append((name, res.event))
+        if name == "slide":
+            sponge = next(o for o in where["cell"].world.truth().objects if "sponge" in o.name)
+            where["after_push"] = sponge.pose[:2]
+
+    r = run_empty_box(1, "exploration", max_attempts=4, prepare=prepare, on_node=on_node)
+    assert ("approach_vector", "cornered") in seen, seen
+    moved = np.linalg.norm(np.array(where["after_push"]) - SPONGE_BY_WALL[:2])
+    assert moved >= PUSHED_OFF_M and where["after_push"][0] < SPONGE_BY_WALL[0], (where, seen)
+    assert r["removed"] == 1, (r["message"], seen)

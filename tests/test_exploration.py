@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import services.sim  # noqa: F401  (MUJOCO_GL=egl before MuJoCo picks a backend)
-from common.geometry import down_rotation, yaw_of
+from common.geometry import down_rotation, quat_to_rot, yaw_of
 from common.scenario import load_scenario
 from services.executor.harness import InProcessCell
 from services.executor.primitive import CommonParams, make_params
@@ -191,3 +191,42 @@ def test_exploration_approaches_no_nearer_the_walls_than_its_sweep():
         hand = np.array(ex._result(tick).outputs["approach"][:2])
         assert (hand >= ex.lo - 1e-9).all() and (hand <= ex.hi + 1e-9).all(), (point, hand)
         assert np.allclose(hand, np.clip(point, ex.lo, ex.hi), atol=1e-9)  # the nearest such point
+
+
+def test_an_object_felt_beyond_where_the_open_hand_fits_is_pushed_toward_the_middle_first():
+    """With push_cornered, a point more than CORNERED_M beyond the sweep's region (a sponge in a corner)
+    is ``cornered``: the hook's pressing finger over it, the hand's x and the push toward the region's
+    middle; a point within it, or nearer than that beyond it, is ``found`` as before."""
+    from services.executor.primitives.perception import HOOK_FINGER_M, PUSH_CLEARANCE_M
+    from services.executor.primitives.strategies import CORNERED_M, _Exploration
+
+    cell = InProcessCell("empty_box", seed=SEED)
+    tick = cell.tick_of(SIDE)
+    inputs = box_inputs(SEED, tick.arm.ee_pose[3:])
+    values = {"strategy": "exploration", "bounds_min": inputs["box_min"], "bounds_max": inputs["box_max"],
+              "top_m": inputs["over_z"], "floor_z_m": inputs["floor_z"], "push_cornered": True}
+    prim = ApproachVector(make_params(ApproachVectorParams, values), CommonParams(timeout_s=TIMEOUT_S),
+                          cell.embodiment(SIDE))
+    ex = _Exploration(prim, tick)
+    prim.rng, prim.draw_seed = np.random.default_rng(0), 0
+    middle = (ex.lo + ex.hi) / 2
+    x_off, depth = HOOK_FINGER_M["barrett"]
+    corner = [ex.hi[0] + 0.02, ex.lo[1] - 0.03]
+    for point, event in ((corner, "cornered"), ([ex.hi[0] + CORNERED_M - 0.002, middle[1]], "found"),
+                         (middle.tolist(), "found")):
+        ex.found = (np.array([*point, inputs["floor_z"] + 0.03]), "a test contact")
+        out = ex._result(tick)
+        assert out.event == event, (point, out.message)
+        hand = np.array(out.outputs["approach"][:2])
+        assert np.allclose(hand, np.clip(point, ex.lo, ex.hi), atol=1e-9)  # the grasp's approach, as before
+    ex.found = (np.array([*corner, inputs["floor_z"] + 0.03]), "a test contact")
+    out = ex._result(tick).outputs
+    push = np.array(out["push_approach"])
+    rot = quat_to_rot(push[3:])
+    toward = (middle - corner) / np.linalg.norm(middle - corner)
+    assert np.allclose(rot[:2, 0], toward, atol=1e-9) and rot[2, 2] == pytest.approx(-1.0)
+    finger = push[:3] + rot @ [x_off, 0.0, 0.0] - [0.0, 0.0, depth + PUSH_CLEARANCE_M]
+    assert np.allclose(finger, [*corner, inputs["over_z"]], atol=1e-9)  # over the point, at the walls' top
+    target = np.array(out["push_target"])
+    assert np.allclose(target - push[:3], [*(0.08 * toward), 0.0], atol=1e-9)
+    assert out["push_above"][2] == pytest.approx(push[2] + prim.params.above_m)

@@ -17,8 +17,10 @@
   it, ``lead_m``: the touching fingertip is at the object's near side; no nearer the region's sides than the
   sweep).  The hand then rises back over the box.  An object felt within ``avoid_radius_m`` of where the
   last grasps failed (``avoid_position``, ``avoid_earlier``, as vision's) is passed by -- the hand backs off
-  and sweeps the next row -- and taken only when the sweep feels no other.  ``none_left`` after the whole
-  trajectory without a contact.
+  and sweeps the next row -- and taken only when the sweep feels no other.  With ``push_cornered``, an
+  object felt more than :data:`CORNERED_M` beyond where the open hand fits (in a corner, by a wall) is
+  ``cornered``: vision's push outputs, the hook's finger over where it was felt, toward the middle.
+  ``none_left`` after the whole trajectory without a contact.
 
 ``error`` adds the chapter's perturbation to the approach (seeded, recorded in the outputs):
 ``sec_3_4_1``: U(0, 5) cm on each axis and U(0, 15) deg about each axis; ``sec_3_4_2``: U(0, 1.5) cm on
@@ -56,7 +58,9 @@ from services.executor.primitives.perception import (
     AVOID_RADIUS_M,
     CLEAR_FIRST,
     FINGERTIP_M,
+    HOOK_FINGER_M,
     PICKS,
+    PUSH_CLEARANCE_M,
     PUSH_MIN_M,
     TABLE_BOUNDS_MAX,
     TABLE_BOUNDS_MIN,
@@ -132,9 +136,10 @@ class ApproachVectorParams:
     lead_m: float = param(0.02, unit="m", lo=0.0, hi=0.2,
                           doc="exploration: the approach this far past a sweep's contact, along the sweep")
     push_cornered: bool = param(False, doc="vision: say `cornered` for an object no approach reaches in a "
-                                           "corner (detect_objects')")
+                                           "corner (detect_objects'); exploration: for an object felt "
+                                           "more than CORNERED_M beyond where the open hand fits")
     push_m: float = param(0.08, unit="m", lo=0.01, hi=0.3,
-                          doc="vision: the push's hand travel (detect_objects')")
+                          doc="vision, exploration: the push's hand travel (vision: detect_objects')")
     push_min_m: float = param(PUSH_MIN_M, unit="m", lo=0.01, hi=0.3,
                               doc="vision: a push not clear at push_m, tried this long (detect_objects')")
     avoid_position: tuple[float, ...] | None = param(
@@ -326,6 +331,11 @@ class ApproachVector(Primitive):
 FINGER_REACH_M = {"barrett": (0.055, 0.037), "sdh2": (0.042, 0.045), "parallel": (0.012, 0.05)}
 #: The sweep keeps the fingertips this far inside the region (m): the region already stays off the walls.
 SWEEP_CLEARANCE_M = 0.01
+#: An object felt further than this (m) beyond where the open hand's axis may be is pushed first, with
+#: ``push_cornered``: a grasp from the nearest point where the hand fits closes beside it.  Over the bus,
+#: a sponge in a corner felt 3.6 cm beyond it and a ball by a wall 3.1 cm beyond it were taken 12 looks
+#: running and never held, while every object held was felt within 3 mm of it (Dec. 24 and 25).
+CORNERED_M = 0.015
 
 
 class _Exploration:
@@ -524,9 +534,34 @@ class _Exploration:
         # over an object by a wall the point past the contact can be where the open fingers land on the wall
         xy = np.clip(point[:2], self.lo, self.hi)
         top = np.array([xy[0], xy[1], self.owner.top_z()])
-        return self.owner._found(self.owner._hand_over(top, self.rot), self.rot, what,
-                                 contact_point=tuple(point.tolist()), explored_m=self.explored,
-                                 avoided=self.avoided)
+        out = self.owner._found(self.owner._hand_over(top, self.rot), self.rot, what,
+                                contact_point=tuple(point.tolist()), explored_m=self.explored,
+                                avoided=self.avoided)
+        beyond = float(np.linalg.norm(point[:2] - xy))
+        kind = self.owner.embodiment.hand_kind
+        if not (self.p.push_cornered and beyond > CORNERED_M and kind in HOOK_FINGER_M):
+            return out
+        return dataclasses.replace(
+            out, event="cornered", outputs={**out.outputs, **self._push(point, HOOK_FINGER_M[kind])},
+            message=f"{out.message}: {beyond * 100:.1f} cm beyond where the open hand fits, push it "
+                    f"{self.p.push_m:.2f} m toward the middle")
+
+    def _push(self, point: np.ndarray, hook: tuple[float, float]) -> dict:
+        """The push out of a corner of the object felt at ``point`` (3,): the hook preshape's pressing finger
+        (``hook``: its hand x and depth, m) over the point, as high as the approach's fingertips (the top
+        is not known: the slide presses down until it meets it), the hand's x toward the region's middle,
+        and the target ``push_m`` further that way; the outputs of vision's push (detect_objects')."""
+        middle = (self.lo + self.hi) / 2
+        d = middle - point[:2]
+        d = d / float(np.linalg.norm(d)) if float(np.linalg.norm(d)) > 1e-9 else np.array([1.0, 0.0])
+        rot = down_rotation(math.atan2(d[1], d[0]))
+        x_off, depth = hook
+        tip = np.array([point[0], point[1], self.owner.top_z()])
+        hand = tip - rot @ np.array([x_off, 0.0, 0.0]) + [0.0, 0.0, depth + PUSH_CLEARANCE_M]
+        target = hand + self.p.push_m * np.array([d[0], d[1], 0.0])
+        above = hand + [0.0, 0.0, self.p.above_m]
+        return {"push_approach": _pose(hand, rot), "push_above": _pose(above, rot),
+                "push_target": tuple(float(v) for v in target)}
 
 
 #: Points a random approach draws at most, looking for one where the open hand fits at some yaw (if none
