@@ -66,7 +66,19 @@ nodes:
     primitive: explore  # a guarded move straight up, out of the press
     params: {direction: [0, 0, 1], velocity_m_s: 0.02, max_distance_m: 0.05, force_threshold_n: 50.0,
              tactile_threshold_n: 50.0, tactile_from_start: true}
-    on: {default: let_go}
+    on: {default: push_let_go}
+  # open and get out as after a failed grasp (let_go, back_off), by nodes of the push's own: the look's memory
+  # of where the last grasps failed reads back_off's start, and a push is not a failed grasp (the pushed
+  # object, now clear of the walls, would be taken last)
+  - id: push_let_go
+    primitive: release
+    params: {timeout_s: 10.0}
+    on: {default: push_back_off}
+  - id: push_back_off
+    primitive: explore
+    params: &back_off {direction: [0, 0, 1], velocity_m_s: 0.05, max_distance_m: 0.15, force_threshold_n: 20.0,
+                       tactile_threshold_n: 50.0, tactile_from_start: true}
+    on: {default: out_of_view}
   - id: take_out
     task: pick_and_place
     params:
@@ -99,8 +111,7 @@ nodes:
   # and the ways out after it met 50 and 75 N, ending the run with 2 objects left, Dec. 21)
   - id: back_off
     primitive: explore  # a guarded move straight up
-    params: {direction: [0, 0, 1], velocity_m_s: 0.05, max_distance_m: 0.15, force_threshold_n: 20.0,
-             tactile_threshold_n: 50.0, tactile_from_start: true}
+    params: *back_off
     on: {no_contact: out_of_view, default: out_of_view}
   # by the pose high over the object, where the hand clears the walls
   - id: out_of_view

@@ -769,3 +769,18 @@ def test_exploration_pushes_an_object_it_felt_in_a_corner_off_it_and_then_takes_
     moved = np.linalg.norm(np.array(where["after_push"]) - SPONGE_BY_WALL[:2])
     assert moved >= PUSHED_OFF_M and where["after_push"][0] < SPONGE_BY_WALL[0], (where, seen)
     assert r["removed"] == 1, (r["message"], seen)
+
+
+def test_a_push_gets_out_by_its_own_nodes_and_leaves_the_failed_grasps_memory_alone():
+    """The look takes last the objects where the back-offs out of failed grasps began (back_off's start): the
+    way out of a push opens and backs off by nodes of its own, so the pushed object is not taken for one."""
+    task = tasks.Library().get("empty_box")
+    nodes = {n.id: n for n in task.nodes}
+    assert "back_off.outputs.start_position" in str(nodes["look"].params["avoid_position"])
+    path, at = [], "push"
+    while at not in ("look", "climb_out") and len(path) < 10:
+        path.append(at)
+        at = nodes[at].on.get("success", nodes[at].on.get("default"))
+    assert path == ["push", "lift_off", "push_let_go", "push_back_off", "out_of_view"], path
+    assert nodes["push_back_off"].params == nodes["back_off"].params  # the same guarded move up
+    assert nodes["take_out"].on["failure"] == "let_go" and nodes["let_go"].on["default"] == "back_off"
