@@ -693,24 +693,24 @@ HAMMER_BY_WALL = (0.397, 0.0, math.pi / 2)
 PUSHED_OFF_M = 0.03
 
 
-@pytest.mark.slow  # about 1 min of wall time alone, 3 on two shared cores
-def test_an_object_by_a_wall_is_pushed_off_it_and_then_taken_out():
-    """The plan, perception on the rendered camera: the hammer alone by the wall is ``cornered``, the slide
-    pushes it toward the middle, and the next look's grasp takes it out."""
+def _push_alone(kind: str, pose: tuple[float, float, float], strategy: str) -> tuple[dict, list, tuple]:
+    """The plan with ``strategy``, ``kind`` alone in the box at ``pose`` (base x, y m, yaw rad), the other
+    objects on the table: (run_empty_box's verdict, the nodes' (primitive, event), ``kind``'s xy after the
+    slide)."""
     from services.experiment.empty_box import run_empty_box
 
     seen: list[tuple[str, str]] = []
-    where: dict[str, float] = {}
+    where: dict[str, object] = {}
 
     def prepare(cell):
         m, d = cell.world.model, cell.world.data
-        x, y, yaw = HAMMER_BY_WALL
+        x, y, yaw = pose
         for i, ob in enumerate(cell.world.truth().objects):
             j = m.body_jntadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, ob.name)]
             adr, dof = m.jnt_qposadr[j], m.jnt_dofadr[j]
-            pose = [x, y, 0.7605, math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)] if "toy_hammer" in ob.name \
+            alone = [x, y, 0.7605, math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)]
+            d.qpos[adr:adr + 7] = alone if kind in ob.name \
                 else [0.3 + 0.1 * i, -0.45, 0.8, 1, 0, 0, 0]  # the others on the table, out of the box
-            d.qpos[adr:adr + 7] = pose
             d.qvel[dof:dof + 6] = 0.0
         mujoco.mj_forward(m, d)
         cell.settle(0.5)
@@ -719,12 +719,20 @@ def test_an_object_by_a_wall_is_pushed_off_it_and_then_taken_out():
     def on_node(name, res):
         seen.append((name, res.event))
         if name == "slide":
-            hammer = next(o for o in where["cell"].world.truth().objects if "toy_hammer" in o.name)
-            where["after_push_x"] = hammer.pose[0]
+            pushed = next(o for o in where["cell"].world.truth().objects if kind in o.name)
+            where["after_push"] = pushed.pose[:2]
 
-    r = run_empty_box(1, "vision", max_attempts=4, prepare=prepare, on_node=on_node)
+    r = run_empty_box(1, strategy, max_attempts=4, prepare=prepare, on_node=on_node)
     assert ("approach_vector", "cornered") in seen, seen
-    assert where["after_push_x"] - HAMMER_BY_WALL[0] >= PUSHED_OFF_M, (where, seen)
+    return r, seen, tuple(where["after_push"])
+
+
+@pytest.mark.slow  # about 1 min of wall time alone, 3 on two shared cores
+def test_an_object_by_a_wall_is_pushed_off_it_and_then_taken_out():
+    """The plan, perception on the rendered camera: the hammer alone by the wall is ``cornered``, the slide
+    pushes it toward the middle, and the next look's grasp takes it out."""
+    r, seen, after = _push_alone("toy_hammer", HAMMER_BY_WALL, "vision")
+    assert after[0] - HAMMER_BY_WALL[0] >= PUSHED_OFF_M, (after, seen)
     assert r["removed"] == 1, (r["message"], seen)
 
 
@@ -739,35 +747,9 @@ def test_exploration_pushes_an_object_it_felt_in_a_corner_off_it_and_then_takes_
     fits, so the look says ``cornered``, the slide pushes it toward the middle, and a later look's grasp
     takes it out (without the push, its grasps from the nearest point where the hand fits closed beside
     it, look after look)."""
-    from services.experiment.empty_box import run_empty_box
-
-    seen: list[tuple[str, str]] = []
-    where: dict[str, object] = {}
-
-    def prepare(cell):
-        m, d = cell.world.model, cell.world.data
-        x, y, yaw = SPONGE_BY_WALL
-        for i, ob in enumerate(cell.world.truth().objects):
-            j = m.body_jntadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, ob.name)]
-            adr, dof = m.jnt_qposadr[j], m.jnt_dofadr[j]
-            pose = [x, y, 0.7605, math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)] if "sponge" in ob.name \
-                else [0.3 + 0.1 * i, -0.45, 0.8, 1, 0, 0, 0]  # the others on the table, out of the box
-            d.qpos[adr:adr + 7] = pose
-            d.qvel[dof:dof + 6] = 0.0
-        mujoco.mj_forward(m, d)
-        cell.settle(0.5)
-        where["cell"] = cell
-
-    def on_node(name, res):
-        seen.append((name, res.event))
-        if name == "slide":
-            sponge = next(o for o in where["cell"].world.truth().objects if "sponge" in o.name)
-            where["after_push"] = sponge.pose[:2]
-
-    r = run_empty_box(1, "exploration", max_attempts=4, prepare=prepare, on_node=on_node)
-    assert ("approach_vector", "cornered") in seen, seen
-    moved = np.linalg.norm(np.array(where["after_push"]) - SPONGE_BY_WALL[:2])
-    assert moved >= PUSHED_OFF_M and where["after_push"][0] < SPONGE_BY_WALL[0], (where, seen)
+    r, seen, after = _push_alone("sponge", SPONGE_BY_WALL, "exploration")
+    moved = np.linalg.norm(np.array(after) - SPONGE_BY_WALL[:2])
+    assert moved >= PUSHED_OFF_M and after[0] < SPONGE_BY_WALL[0], (after, seen)
     assert r["removed"] == 1, (r["message"], seen)
 
 
