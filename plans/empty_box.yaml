@@ -72,7 +72,7 @@ nodes:
   # object, now clear of the walls, would be taken last)
   - id: push_let_go
     primitive: release
-    params: {timeout_s: 10.0}
+    params: &let_go {timeout_s: 10.0}
     on: {default: push_back_off}
   - id: push_back_off
     primitive: explore
@@ -103,7 +103,7 @@ nodes:
     primitive: release
     # the hand opens in 2 s; one that has not in 10 has a finger caught (measured: 60 s to the timeout, twice
     # in one run), which waiting does not free: the back-off and the climb out do
-    params: {timeout_s: 10.0}
+    params: *let_go
     on: {default: back_off}
   # (its force threshold well over what the 5 cm/s start reads on the wrist, ~3 N: it stops only on a real
   # collision, and a hand left within the planner's clearance of a wall or the table gets clear of it first;

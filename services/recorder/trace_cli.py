@@ -148,24 +148,20 @@ def summarize(trace: Trace) -> dict:
     """Metadata, channels (schema, count, rate) and duration of a trace: from its summary and index when
     it has them (:meth:`Trace.spans`), else by reading every message."""
     spans = trace.spans() or scan_spans(trace)
-    counts = {cid: n for cid, (n, _, _) in spans.channels.items()}
-    first = {cid: t for cid, (_, t, _) in spans.channels.items()}
-    last = {cid: t for cid, (_, _, t) in spans.channels.items()}
-    pub_first, pub_last = spans.publish or (None, None)
-    start = min(first.values(), default=0)
-    end = max(last.values(), default=0)
+    start = min((t for _, t, _ in spans.channels.values()), default=0)
+    end = max((t for _, _, t in spans.channels.values()), default=0)
     channels = []
     for cid, ch in sorted(trace.channels().items()):
-        n = counts.get(cid, 0)
-        span_s = (last.get(cid, 0) - first.get(cid, 0)) / NS_PER_S
+        n, first, last = spans.channels.get(cid, (0, 0, 0))
+        span_s = (last - first) / NS_PER_S
         channels.append({"id": cid, "topic": ch.topic, "schema": ch.schema_name or "(raw)",
                          "message_encoding": ch.message_encoding, "count": n,
                          "rate_hz": (n - 1) / span_s if n > 1 and span_s > 0 else None})
     return {"file": trace.path, "truncated": trace.truncated, "note": trace.stop_reason,
             "metadata": {name: data for name, data in trace.metadata()},
-            "messages": sum(counts.values()), "start_log_time": start, "end_log_time": end,
-            "duration_s": (end - start) / NS_PER_S,
-            "sim_time_span_s": ((pub_last - pub_first) / NS_PER_S) if pub_first is not None else None,
+            "messages": sum(n for n, _, _ in spans.channels.values()), "start_log_time": start,
+            "end_log_time": end, "duration_s": (end - start) / NS_PER_S,
+            "sim_time_span_s": (spans.publish[1] - spans.publish[0]) / NS_PER_S if spans.publish else None,
             "channels": channels}
 
 

@@ -303,6 +303,36 @@ def _pose(pos: np.ndarray, rot: np.ndarray) -> tuple[float, ...]:
     return (*(float(v) for v in pos), *(float(v) for v in rot_to_quat(rot)))
 
 
+def push_frame(top: np.ndarray, middle: np.ndarray, hook: tuple[float, float]
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A push out of a corner (vision's of a cluster, exploration's of a point felt), base frame.
+
+    Args:
+        top: (3,) m, where the hook's pressing finger goes, :data:`PUSH_CLEARANCE_M` under it.
+        middle: (2,) m, the region's middle, where the push goes.
+        hook: the pressing finger's hand x and depth below the hand frame, m (:data:`HOOK_FINGER_M`).
+
+    Returns:
+        (the direction (2,), unit, toward ``middle``; the hand's rotation (3, 3), its x that way; the hand's
+        position (3,)).
+    """
+    d = middle - top[:2]
+    norm = float(np.linalg.norm(d))
+    d = d / norm if norm > 1e-9 else np.array([1.0, 0.0])
+    rot = down_rotation(math.atan2(d[1], d[0]))
+    x_off, depth = hook
+    hand = top - rot @ np.array([x_off, 0.0, 0.0]) + [0.0, 0.0, depth + PUSH_CLEARANCE_M]
+    return d, rot, hand
+
+
+def push_outputs(d: np.ndarray, rot: np.ndarray, hand: np.ndarray, along: float, above_m: float) -> dict:
+    """A :func:`push_frame`'s outputs: ``push_approach`` (7,), ``push_above`` (it ``above_m`` higher) and
+    ``push_target`` (3,), the hand ``along`` (m) further along ``d``."""
+    target = hand + along * np.array([d[0], d[1], 0.0])
+    return {"push_approach": _pose(hand, rot), "push_above": _pose(hand + [0.0, 0.0, above_m], rot),
+            "push_target": tuple(float(v) for v in target)}
+
+
 # ------------------------------------------------------------------ detect_objects
 
 
@@ -482,26 +512,14 @@ class DetectObjects(_Asking):
         return too_long and abs(float(closing @ along)) > math.cos(math.pi / 4)
 
     def _push_frame(self, cluster: ObjectCluster) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The push of ``cluster``: (its direction (2,), unit, toward the region's middle; the hand's
-        rotation (3, 3), its x that way; the hand's position (3,), the hook's finger
-        :data:`PUSH_CLEARANCE_M` over the object's top centre), base frame."""
-        x_off, depth = HOOK_FINGER_M[self.embodiment.hand_kind]
+        """The push of ``cluster`` (:func:`push_frame`), the hook's finger over its top centre."""
         middle = (np.asarray(self.params.bounds_min[:2]) + np.asarray(self.params.bounds_max[:2])) / 2
         top = np.array([*cluster.approaches[0][:2], cluster.top_z])
-        d = middle - top[:2]
-        norm = float(np.linalg.norm(d))
-        d = d / norm if norm > 1e-9 else np.array([1.0, 0.0])
-        rot = down_rotation(math.atan2(d[1], d[0]))
-        hand = top - rot @ np.array([x_off, 0.0, 0.0]) + [0.0, 0.0, depth + PUSH_CLEARANCE_M]
-        return d, rot, hand
+        return push_frame(top, middle, HOOK_FINGER_M[self.embodiment.hand_kind])
 
     def _push(self, cluster: ObjectCluster, along: float) -> dict:
         """The push's outputs (see the class): :meth:`_push_frame`, the target ``along`` (m) further."""
-        d, rot, hand = self._push_frame(cluster)
-        target = hand + along * np.array([d[0], d[1], 0.0])
-        return {"push_approach": _pose(hand, rot),
-                "push_above": _pose(hand + [0.0, 0.0, self.params.above_m], rot),
-                "push_target": tuple(float(v) for v in target)}
+        return push_outputs(*self._push_frame(cluster), along, self.params.above_m)
 
     def _push_paths(self, cluster: ObjectCluster, along: float) -> list[tuple[tuple, float]]:
         """What the push sweeps, as :func:`footprint_rect` rectangles with the height (base z, m) under which

@@ -60,7 +60,6 @@ from services.executor.primitives.perception import (
     FINGERTIP_M,
     HOOK_FINGER_M,
     PICKS,
-    PUSH_CLEARANCE_M,
     PUSH_MIN_M,
     TABLE_BOUNDS_MAX,
     TABLE_BOUNDS_MIN,
@@ -71,6 +70,8 @@ from services.executor.primitives.perception import (
     avoided_places,
     check_bounds,
     kind_default,
+    push_frame,
+    push_outputs,
 )
 
 STRATEGIES = ("random", "vision", "exploration")
@@ -547,21 +548,11 @@ class _Exploration:
                     f"{self.p.push_m:.2f} m toward the middle")
 
     def _push(self, point: np.ndarray, hook: tuple[float, float]) -> dict:
-        """The push out of a corner of the object felt at ``point`` (3,): the hook preshape's pressing finger
-        (``hook``: its hand x and depth, m) over the point, as high as the approach's fingertips (the top
-        is not known: the slide presses down until it meets it), the hand's x toward the region's middle,
-        and the target ``push_m`` further that way; the outputs of vision's push (detect_objects')."""
-        middle = (self.lo + self.hi) / 2
-        d = middle - point[:2]
-        d = d / float(np.linalg.norm(d)) if float(np.linalg.norm(d)) > 1e-9 else np.array([1.0, 0.0])
-        rot = down_rotation(math.atan2(d[1], d[0]))
-        x_off, depth = hook
+        """The push out of a corner of the object felt at ``point`` (3,) (perception's :func:`push_frame`):
+        the hook's pressing finger over the point, as high as the approach's fingertips (the top is not
+        known: the slide presses down until it meets it), toward the region's middle, ``push_m`` long."""
         tip = np.array([point[0], point[1], self.owner.top_z()])
-        hand = tip - rot @ np.array([x_off, 0.0, 0.0]) + [0.0, 0.0, depth + PUSH_CLEARANCE_M]
-        target = hand + self.p.push_m * np.array([d[0], d[1], 0.0])
-        above = hand + [0.0, 0.0, self.p.above_m]
-        return {"push_approach": _pose(hand, rot), "push_above": _pose(above, rot),
-                "push_target": tuple(float(v) for v in target)}
+        return push_outputs(*push_frame(tip, (self.lo + self.hi) / 2, hook), self.p.push_m, self.p.above_m)
 
 
 #: Points a random approach draws at most, looking for one where the open hand fits at some yaw (if none
