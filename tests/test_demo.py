@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import re
 import subprocess
@@ -20,7 +21,7 @@ import pytest
 from common import keys, tasks
 from common.geometry import quat_to_rot
 from common.messages import PlanEventMsg
-from services.experiment.box_truth import box_of, objects_in_box
+from services.experiment.box_truth import box_judge, box_of
 from services.recorder import foxglove
 from services.recorder.reading import Trace
 from services.recorder.trace_cli import summarize
@@ -82,13 +83,45 @@ def test_the_verdict_counts_the_objects_in_the_box():
     from services.sim.world import World
 
     truth = World(cell="torso", scenario="empty_box", seed=SEED).truth()
-    box = box_of(SEED)
-    inside = objects_in_box(box, truth)
+    judge = box_judge(SEED)
+    box = judge.box
+    inside = judge.inside(truth)
     assert len(inside) == OBJECTS, inside
     first = truth.objects[0]
     out = dataclasses.replace(first, pose=(box.pose[0], box.pose[1] - 0.4, *first.pose[2:]))
     moved = dataclasses.replace(truth, objects=(out, *truth.objects[1:]))
-    assert sorted(objects_in_box(box, moved)) == sorted(set(inside) - {first.name})
+    assert sorted(judge.inside(moved)) == sorted(set(inside) - {first.name})
+
+
+#: The tennis ball's radius, m (models/objects/tennis_ball.xml): its body origin is on its surface.
+BALL_RADIUS_M = 0.0335
+
+
+def test_the_verdict_judges_a_rolled_ball_by_its_middle_not_its_origin():
+    """A ball out on the table against the box's outer wall, rolled a quarter turn so that its origin (the
+    bottom of the ball as the file stands it) points at the wall: the origin is within the margin, the
+    ball is not in the box.  Its twin rolled the other way inside the box, against the inner face, is."""
+    from services.sim.world import World
+
+    truth = World(cell="torso", scenario="empty_box", seed=SEED).truth()
+    judge = box_judge(SEED)
+    box = judge.box
+    ball = next(o for o in truth.objects if o.name == "obj_tennis_ball")
+    wall_out = box.pose[0] + box.inner_size[0] / 2 + box.wall
+    table_z = box.pose[2]
+    quarter = math.sqrt(0.5)
+    # a quarter turn about y takes the body's +z (origin -> centre) to +x: the origin is -x of the centre
+    rolled_out = (wall_out, box.pose[1], table_z + BALL_RADIUS_M, quarter, 0.0, quarter, 0.0)
+    outside = dataclasses.replace(truth, objects=(dataclasses.replace(ball, pose=rolled_out),))
+    middle = judge.centre(outside.objects[0])
+    assert middle[0] == pytest.approx(wall_out + BALL_RADIUS_M, abs=POSE_TOL_M)
+    assert judge.inside(outside) == []
+    inner = box.pose[0] + box.inner_size[0] / 2
+    # the other way about y: +z to -x, the origin at the inner face and the centre a radius inside
+    rolled_in = (inner, box.pose[1], table_z + box.wall + BALL_RADIUS_M, quarter, 0.0, -quarter, 0.0)
+    inside = dataclasses.replace(truth, objects=(dataclasses.replace(ball, pose=rolled_in),))
+    assert judge.inside(inside) == ["obj_tennis_ball"]
+    assert judge.centre(inside.objects[0])[0] == pytest.approx(inner - BALL_RADIUS_M, abs=POSE_TOL_M)
 
 
 # ------------------------------------------------------------------ the progress shown

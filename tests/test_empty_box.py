@@ -45,7 +45,7 @@ from services.executor.primitives.perception import (
     rect_gap,
 )
 from services.executor.queries import OffTick
-from services.experiment.box_truth import box_of, objects_in_box
+from services.experiment.box_truth import box_judge
 from services.hand.hands import KINDS
 from services.perception.local import LocalPerception
 from services.tools.box_inputs import BOX_INSET_M, box_inputs
@@ -663,8 +663,8 @@ def test_empty_box_plan_takes_the_objects_out_of_the_box(seed):
     """The real plan, perception on the rendered camera, the right arm: objects leave the box (today the run
     ends once a failed pick leaves the hand where it cannot get out, or after its 24 looks)."""
     cell = InProcessCell("empty_box", seed=seed)
-    box = box_of(seed)
-    n = len(objects_in_box(box, cell.world.truth()))
+    judge = box_judge(seed)
+    n = len(judge.inside(cell.world.truth()))
     assert n == 5, f"seed {seed}: the scenario put {n} objects in the box"
     port = LocalPerception(cell.world)
     try:
@@ -675,7 +675,7 @@ def test_empty_box_plan_takes_the_objects_out_of_the_box(seed):
         inputs = box_inputs(seed, cell.tick_of(SIDE).arm.ee_pose[3:])
         walk = PlanRun(lib.get("empty_box"), lib, inputs, on_event=events.append)
         outcome = walk.run(ex)
-        left = objects_in_box(box, cell.world.truth())
+        left = judge.inside(cell.world.truth())
     finally:
         port.close()
     removed = n - len(left)

@@ -8,14 +8,17 @@ from __future__ import annotations
 
 import math
 import threading
+from dataclasses import dataclass
 
+import numpy as np
 import zenoh
 
 from common import codec, keys
-from common.messages import TruthState
-from common.scenario import BoxFixture, load_scenario
+from common.geometry import quat_to_rot
+from common.messages import ObjectTruth, TruthState
+from common.scenario import OBJECT_PREFIX, BoxFixture, load_scenario, object_info
 
-#: An object still in the box: its origin inside the box's inner footprint grown by this, m ...
+#: An object still in the box: its centre inside the box's inner footprint grown by this, m ...
 IN_BOX_MARGIN_M = 0.02
 #: ... and higher than this over the box's bottom, m.
 ABOVE_TABLE_M = 0.0
@@ -23,19 +26,61 @@ ABOVE_TABLE_M = 0.0
 
 def box_of(seed: int, scenario: str = "empty_box") -> BoxFixture:
     """The box of ``scenario`` drawn with ``seed`` (loading a scenario takes about half a second)."""
-    box = load_scenario(scenario, seed).box
-    if box is None:
+    return box_judge(seed, scenario).box
+
+
+@dataclass(frozen=True)
+class BoxJudge:
+    """The verdict on a truth: which objects are in the box.
+
+    An object is judged by the centre of its bounding box, not by its body origin: a file's origin is at
+    the bottom of the object as it stands (the tennis ball's is on its surface), so a rolled or tipped
+    object's origin can be 3 cm from the object's middle.
+
+    Attributes:
+        box: the open box.
+        centres: each object's body name -> the centre of its bounding box in its body frame, (3,) m.
+    """
+    box: BoxFixture
+    centres: dict[str, tuple[float, float, float]]
+
+    def centre(self, o: ObjectTruth) -> np.ndarray:
+        """Where ``o``'s middle is in the world, (3,) m (its origin for an object the scenario lacks)."""
+        p = np.asarray(o.pose[:3], dtype=float)
+        c = self.centres.get(o.name)
+        return p if c is None else p + quat_to_rot(o.pose[3:]) @ np.asarray(c)
+
+    def inside(self, truth: TruthState) -> list[str]:
+        """The names of the objects of ``truth`` whose centre is inside the box."""
+        x, y, z = self.box.pose[:3]
+        yaw = 2.0 * math.atan2(self.box.pose[6], self.box.pose[3])  # the box turns about z only
+        c, s = math.cos(yaw), math.sin(yaw)
+        half_x, half_y = (n / 2 + IN_BOX_MARGIN_M for n in self.box.inner_size[:2])
+        inside = []
+        for o in truth.objects:
+            px, py, pz = self.centre(o)
+            u, v = c * (px - x) + s * (py - y), -s * (px - x) + c * (py - y)  # in the box frame
+            if abs(u) < half_x and abs(v) < half_y and pz > z + ABOVE_TABLE_M:
+                inside.append(o.name)
+        return inside
+
+
+def box_judge(seed: int, scenario: str = "empty_box") -> BoxJudge:
+    """The judge of ``scenario`` drawn with ``seed``; ValueError when it has no box."""
+    drawn = load_scenario(scenario, seed)
+    if drawn.box is None:
         raise ValueError(f"scenario {scenario!r} seed {seed} has no box")
-    return box
+    centres = {}
+    for pl in drawn.placements:
+        info = object_info(pl.kind)
+        fx, fy = info.footprint_center
+        centres[OBJECT_PREFIX + pl.instance] = (fx, fy, (info.bottom + info.height) / 2)
+    return BoxJudge(drawn.box, centres)
 
 
-def objects_in_box(box: BoxFixture, truth: TruthState) -> list[str]:
-    """The names of the objects of ``truth`` whose origin is inside ``box``."""
-    x, y, z = box.pose[:3]
-    ix, iy, _ = box.inner_size
-    return [o.name for o in truth.objects
-            if abs(o.pose[0] - x) < ix / 2 + IN_BOX_MARGIN_M and abs(o.pose[1] - y) < iy / 2 + IN_BOX_MARGIN_M
-            and o.pose[2] > z + ABOVE_TABLE_M]
+def objects_in_box(judge: BoxJudge, truth: TruthState) -> list[str]:
+    """The names of the objects of ``truth`` in the box (:meth:`BoxJudge.inside`)."""
+    return judge.inside(truth)
 
 
 class BoxWatch:
@@ -48,7 +93,7 @@ class BoxWatch:
     """
 
     def __init__(self, session: zenoh.Session, cell: str, seed: int, scenario: str = "empty_box"):
-        self.box = box_of(seed, scenario)
+        self.judge = box_judge(seed, scenario)
         self._lock = threading.Lock()
         self._payload: bytes | None = None
         self._received = 0
@@ -75,10 +120,10 @@ class BoxWatch:
             state = codec.decode(payload, TruthState)
         except codec.CodecError:
             return None
-        return state.stamp_ns, objects_in_box(self.box, state)
+        return state.stamp_ns, self.judge.inside(state)
 
     def nearest(self, point) -> str:
-        """The name of the object whose origin is nearest ``point`` (3,) m, and how far, by the newest
+        """The name of the object whose centre is nearest ``point`` (3,) m, and how far, by the newest
         truth ("?" before the first)."""
         with self._lock:
             payload = self._payload
@@ -88,7 +133,7 @@ class BoxWatch:
             state = None
         if state is None or not state.objects:
             return "?"
-        d, name = min((math.dist(o.pose[:3], point[:3]), o.name) for o in state.objects)
+        d, name = min((math.dist(self.judge.centre(o), point[:3]), o.name) for o in state.objects)
         return f"{name}, {100 * d:.0f} cm off"
 
     def close(self) -> None:

@@ -19,7 +19,7 @@ from common import tasks
 from services.broker.runner import NodeResult, PlanRun
 from services.executor import vocabulary
 from services.executor.harness import InProcessCell
-from services.experiment.box_truth import box_of, objects_in_box
+from services.experiment.box_truth import box_judge
 from services.perception.local import LocalPerception
 from services.tools.box_inputs import BELOW_FLOOR_M, box_inputs
 
@@ -100,7 +100,7 @@ def run_empty_box(seed: int, strategy: str = "vision", max_attempts: int | None 
     cell = InProcessCell("empty_box", seed=seed)
     if prepare is not None:
         prepare(cell)
-    box = box_of(seed)
+    judge = box_judge(seed)
     port = LocalPerception(cell.world)
     try:
         emb = dataclasses.replace(cell.embodiment(side), queries=port)
@@ -110,7 +110,7 @@ def run_empty_box(seed: int, strategy: str = "vision", max_attempts: int | None 
             o = cell.run(side, registry.create(primitive, params, emb)).outcome
             return NodeResult(o.event, o.message, dict(o.measurements), dict(o.outputs))
 
-        ex = Supervisor(run_node, lambda: objects_in_box(box, cell.world.truth()),
+        ex = Supervisor(run_node, lambda: judge.inside(cell.world.truth()),
                         lambda: cell.world.stamp_ns * 1e-9, on_node)
         n = len(ex.left())
         walk = PlanRun(*plan_of(plan_inputs(seed, strategy, cell.tick_of(side).arm.ee_pose[3:], max_attempts,

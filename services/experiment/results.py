@@ -238,7 +238,8 @@ def _criterion(experiment: str) -> str:
     if experiment == "empty_box":
         return ("Sec. 3.4.3's measures: *attempts*, the grasp attempts of a run; *time*, its sim seconds "
                 "from the reset to the end; *success*, the box empty at the end (the truth: no object's "
-                "origin inside the box).  The plan `plans/empty_box.yaml` runs with each strategy; a "
+                "middle, the centre of its bounding box, inside the box).  The plan "
+                "`plans/empty_box.yaml` runs with each strategy; a "
                 "supervisor (the harness, reading the truth between the plan's nodes, never passing it to"
                 " the plan) ends the run once the box is empty, as the chapter's human supervisor does "
                 "for the random strategy.  Each run's layout is the scenario `empty_box` drawn with the "

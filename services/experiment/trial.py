@@ -58,7 +58,7 @@ from services.broker.runner import NodeResult, PlanRun
 from services.executor.cli import run_primitive
 from services.executor.primitives import approach_error
 from services.experiment import empty_box, protocol
-from services.experiment.box_truth import box_of, objects_in_box
+from services.experiment.box_truth import box_judge
 from services.experiment.cells import EMBODIMENT, ROOT, SIDE, AliveWatch, child_env
 from services.experiment.empty_box import Supervisor
 
@@ -667,7 +667,7 @@ class TrialRunner:
         strategy = trial.spec.params_dict()["strategy"]
         steps: list[dict[str, Any]] = []
         t_reset = self.reset(trial.scenario, trial.scenario_seed, abort, hold=False)
-        box = box_of(trial.scenario_seed, trial.scenario)
+        judge = box_judge(trial.scenario_seed, trial.scenario)
         bus = BusExecutor(self.session, self.cell, EMBODIMENT, wall_timeout_s=NODE_WALL_S)
 
         def run_node(primitive: str, params: dict[str, Any], role: str) -> NodeResult:
@@ -680,7 +680,7 @@ class TrialRunner:
 
         def left() -> list[str]:
             truth = self.observer.wait_truth_after(self.observer.state().stamp_ns - TRUTH_LAG_NS, abort)
-            return objects_in_box(box, truth)
+            return judge.inside(truth)
 
         def now_s() -> float:
             return (self.observer.state().stamp_ns - t_reset) / _NS
