@@ -8,6 +8,8 @@ approach.
 
 from __future__ import annotations
 
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
@@ -191,6 +193,74 @@ def test_exploration_approaches_no_nearer_the_walls_than_its_sweep():
         hand = np.array(ex._result(tick).outputs["approach"][:2])
         assert (hand >= ex.lo - 1e-9).all() and (hand <= ex.hi + 1e-9).all(), (point, hand)
         assert np.allclose(hand, np.clip(point, ex.lo, ex.hi), atol=1e-9)  # the nearest such point
+
+
+#: Exact geometry: the felt point is computed, not measured (m).
+FELT_TOL_M = 1e-9
+
+
+def _pressed_at(tick, contact_base, force_base):
+    """``tick`` with the wrist wrench of ``force_base`` (3,) N applied at ``contact_base`` (3,) m from the
+    hand frame's origin, both in the base frame (the sensor reads the hand frame: T = r x F)."""
+    rot = quat_to_rot(tick.arm.ee_pose[3:])
+    r, f = rot.T @ np.asarray(contact_base), rot.T @ np.asarray(force_base)
+    arm = dataclasses.replace(tick.arm, wrench=(*f, *np.cross(r, f)))
+    return dataclasses.replace(tick, arm=arm)
+
+
+def test_a_wrist_contact_is_placed_where_its_line_of_action_is_at_the_fingers_height():
+    """A sweep along +x: the leading finger's tip, 3.5 cm to the side, meets an object's rounded top and is
+    pushed back, up and sideways (as a lying soup can pushed F2 over the bus, Dec. 25).  Across the move,
+    the felt point is the contact's; the line's point nearest the wrist is centimetres off.  A flat line
+    (a push straight back) is placed by that nearest point, which is then right across the move."""
+    from services.executor.primitives.perception import FINGERTIP_M
+    from services.executor.primitives.strategies import FELT_ABOVE_TIP_M, _across, _felt_on_fingers, _lever
+
+    cell = InProcessCell("empty", seed=SEED)
+    tick = cell.tick_of(SIDE)
+    below = FINGERTIP_M["barrett"] - FELT_ABOVE_TIP_M
+    along = np.array([1.0, 0.0, 0.0])
+    contact = np.array([0.055, 0.035, -below])
+    up_and_aside = _pressed_at(tick, contact, (-2.4, -1.0, 2.3))
+    felt = _across(_felt_on_fingers(up_and_aside, below), along)
+    assert np.allclose(felt, [0.0, 0.035, 0.0], atol=FELT_TOL_M), felt
+    nearest = _across(_lever(up_and_aside), along)
+    assert abs(nearest[1] - 0.035) > 0.02, nearest  # why the nearest point is not used
+    flat = _pressed_at(tick, contact, (-3.0, -0.2, 0.3))
+    assert np.allclose(_felt_on_fingers(flat, below), _lever(flat), atol=FELT_TOL_M)
+    straight_back = _pressed_at(tick, contact, (-3.0, 0.0, 0.0))
+    assert np.allclose(_across(_felt_on_fingers(straight_back, below), along), [0.0, 0.035, 0.0],
+                       atol=FELT_TOL_M)
+
+
+def test_an_object_felt_past_a_wall_is_placed_inside_the_box():
+    """A sweep toward -x whose leading finger feels something near the wall: the fingertips' reach and the
+    lead added to the hand's position would put the object past the wall's inner face, where nothing can
+    be; it is placed at the region's side (over the bus such a point, 1.8 cm past the -x wall, was pushed
+    from over the wall's top and the run ended)."""
+    from types import SimpleNamespace
+
+    from services.executor.primitive import Outcome
+    from services.executor.primitives.strategies import _Exploration
+
+    cell = InProcessCell("empty_box", seed=SEED)
+    tick = cell.tick_of(SIDE)
+    inputs = box_inputs(SEED, tick.arm.ee_pose[3:])
+    values = {"strategy": "exploration", "bounds_min": inputs["box_min"], "bounds_max": inputs["box_max"],
+              "top_m": inputs["over_z"], "floor_z_m": inputs["floor_z"]}
+    prim = ApproachVector(make_params(ApproachVectorParams, values), CommonParams(timeout_s=TIMEOUT_S),
+                          cell.embodiment(SIDE))
+    ex = _Exploration(prim, tick)
+    ex.leg, ex.child = "sweep", SimpleNamespace(direction=np.array([-1.0, 0.0, 0.0]))
+    here = np.array([ex.lo[0] + 0.01, 0.0, inputs["floor_z"] + 0.16])
+    felt = Outcome("contact", "wrist", outputs={"sensor": "wrist", "contact_point": tuple(here)})
+    point = ex._object_point(tick, here, felt)
+    assert here[0] - prim.margin[0] - prim.params.lead_m < inputs["box_min"][0]  # the sum is past the wall
+    assert point[0] == pytest.approx(inputs["box_min"][0], abs=FELT_TOL_M)
+    middle = np.array([(ex.lo[0] + ex.hi[0]) / 2, 0.0, here[2]])
+    at_middle = dataclasses.replace(felt, outputs={"sensor": "wrist", "contact_point": tuple(middle)})
+    inside = ex._object_point(tick, middle, at_middle)
+    assert inputs["box_min"][0] < inside[0] < middle[0]  # ahead of the hand, inside: as it was
 
 
 def test_an_object_felt_beyond_where_the_open_hand_fits_is_pushed_toward_the_middle_first():

@@ -478,18 +478,23 @@ class _Exploration:
 
     def _object_point(self, tick: Tick, here: np.ndarray, result: Outcome) -> np.ndarray:
         """(3,) m, base frame: where the object felt is -- a pad's centroid, or for the wrist (the outside of
-        a finger, which has no taxels) the contact's line of action from the tared wrench, across the move,
-        and along a sweep the fingertips' reach ahead of the hand."""
+        a finger, which has no taxels) the contact's line of action from the tared wrench at the fingers'
+        height (:func:`_felt_on_fingers`), across the move, and along a sweep the fingertips' reach ahead of
+        the hand; never beyond the region (the box's inside)."""
         point = np.array(result.outputs.get("contact_point", here), dtype=float)
         tactile = str(result.outputs.get("sensor", "")).startswith("tactile")
         d = self.child.direction
         if not tactile:
-            point = point + _across(_lever(tick), d)
+            point = point + _across(_felt_on_fingers(tick, self.tip - FELT_ABOVE_TIP_M), d)
         if self.leg in ("sweep", "step"):
             if not tactile:
                 reach = np.abs(self.rot.T @ d)[:2] @ np.array(self.owner.margin) - SWEEP_CLEARANCE_M
                 point = point + d * reach
             point = point + d * self.p.lead_m
+        # nothing lies beyond the box's inside: a point past a wall (reach and lead added to a finger that met
+        # the wall, or an object against it) was pushed from over the wall's top (the slide met 50 N and the
+        # run ended, Dec. 25)
+        point[:2] = np.clip(point[:2], self.p.bounds_min[:2], self.p.bounds_max[:2])
         return point
 
     def _pass_by(self, point: np.ndarray, result: Outcome, where: str) -> bool:
@@ -615,6 +620,31 @@ def _lever(tick: Tick) -> np.ndarray:
     if float(np.linalg.norm(r)) > MAX_LEVER_M:
         return np.zeros(3)
     return quat_to_rot(tick.arm.ee_pose[3:]) @ r
+
+
+#: Where along the force's line a wrist contact is: at this height over the fingertips (m), the distal
+#: links' lower part, which meets the objects on a sweep at ``sweep_height_m``.  Over the bus (90 sweep and
+#: step contacts of two runs, rebuilt from their traces, Dec. 25), the point across the move read there was
+#: 0.7 cm from the true contact on average (3 % over 2 cm); the line's point nearest the wrist, 1.5 and
+#: 2.8 cm (28 and 63 % over 2 cm): a finger's tip pushed up and sideways as well as back.
+FELT_ABOVE_TIP_M = 0.02
+#: A line of action flatter than this (|F_z| / |F|) meets that height too far away to say: its point
+#: nearest the wrist is taken.
+MIN_LINE_SLOPE = 0.2
+
+
+def _felt_on_fingers(tick: Tick, below_m: float) -> np.ndarray:
+    """(3,) base frame, from the hand: where the (tared) wrist force's line of action is ``below_m`` under
+    the hand frame (the fingers' height), or the line's point nearest the wrist (:func:`_lever`) when the
+    line is too flat to meet it; zeros for a wrench too small to place."""
+    r = _lever(tick)
+    if not r.any():
+        return r
+    f = quat_to_rot(tick.arm.ee_pose[3:]) @ np.asarray(tick.arm.wrench[:3], dtype=float)
+    f = f / float(np.linalg.norm(f))
+    if abs(f[2]) < MIN_LINE_SLOPE:
+        return r
+    return r + f * ((-below_m - r[2]) / f[2])
 
 
 def _across(r: np.ndarray, d: np.ndarray) -> np.ndarray:
