@@ -9,6 +9,7 @@ approach.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import mujoco
 import numpy as np
@@ -261,6 +262,39 @@ def test_an_object_felt_past_a_wall_is_placed_inside_the_box():
     at_middle = dataclasses.replace(felt, outputs={"sensor": "wrist", "contact_point": tuple(middle)})
     inside = ex._object_point(tick, middle, at_middle)
     assert inputs["box_min"][0] < inside[0] < middle[0]  # ahead of the hand, inside: as it was
+
+
+def test_a_retry_where_a_grasp_failed_turns_the_hand_a_quarter_turn_half_the_time():
+    """An object felt where the last grasp failed (the look's memory) is approached with the sweep's yaw or
+    a quarter turn from it, drawn: a retry closes the fingers across what the first grasp closed along (a
+    soup can lying along the closing line, its ends under the fingertips three times running over the bus).
+    The turned hand fits where it is put; an object felt anywhere else keeps the sweep's yaw."""
+    from services.executor.primitives.strategies import _Exploration
+
+    cell = InProcessCell("empty_box", seed=SEED)
+    tick = cell.tick_of(SIDE)
+    inputs = box_inputs(SEED, tick.arm.ee_pose[3:])
+    middle = [(a + b) / 2 for a, b in zip(inputs["box_min"], inputs["box_max"], strict=True)]
+    failed = (middle[0], middle[1], inputs["floor_z"] + 0.15)
+    values = {"strategy": "exploration", "bounds_min": inputs["box_min"], "bounds_max": inputs["box_max"],
+              "top_m": inputs["over_z"], "floor_z_m": inputs["floor_z"], "avoid_position": failed}
+    prim = ApproachVector(make_params(ApproachVectorParams, values), CommonParams(timeout_s=TIMEOUT_S),
+                          cell.embodiment(SIDE))
+    ex = _Exploration(prim, tick)
+    turns = {"there": set(), "elsewhere": set()}
+    for seed in range(8):
+        for where, xy in (("there", middle[:2]), ("elsewhere", (ex.hi[0], ex.hi[1]))):
+            prim.rng, prim.draw_seed = np.random.default_rng(seed), seed
+            ex.found = (np.array([*xy, inputs["floor_z"] + 0.03]), "a test contact")
+            out = ex._result(tick)
+            assert out.event == "found", out.message
+            approach = out.outputs["approach"]
+            turn = round(math.degrees(yaw_of(approach[3:]) - ex.yaw)) % 180
+            turns[where].add(turn)
+            lo, hi = hand_region(inputs["box_min"], inputs["box_max"], quat_to_rot(approach[3:]), prim.margin)
+            assert (np.asarray(approach[:2]) >= lo - FELT_TOL_M).all(), (approach, lo)
+            assert (np.asarray(approach[:2]) <= hi + FELT_TOL_M).all(), (approach, hi)
+    assert turns == {"there": {0, 90}, "elsewhere": {0}}, turns
 
 
 def test_an_object_felt_beyond_where_the_open_hand_fits_is_pushed_toward_the_middle_first():

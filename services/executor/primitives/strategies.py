@@ -17,7 +17,8 @@
   it, ``lead_m``: the touching fingertip is at the object's near side; no nearer the region's sides than the
   sweep).  The hand then rises back over the box.  An object felt within ``avoid_radius_m`` of where the
   last grasps failed (``avoid_position``, ``avoid_earlier``, as vision's) is passed by -- the hand backs off
-  and sweeps the next row -- and taken only when the sweep feels no other.  With ``push_cornered``, an
+  and sweeps the next row -- and taken only when the sweep feels no other, the hand then turned a quarter
+  turn half the time (drawn), so that a retry closes the fingers the other way.  With ``push_cornered``, an
   object felt more than :data:`CORNERED_M` beyond where the open hand fits (in a corner, by a wall) is
   ``cornered``: vision's push outputs, the hook's finger over where it was felt, toward the middle.
   ``none_left`` after the whole trajectory without a contact.
@@ -352,7 +353,8 @@ class _Exploration:
     def __init__(self, owner: ApproachVector, tick: Tick):
         p = owner.params
         self.owner, self.p = owner, p
-        self.rot = down_rotation(yaw_of(tick.arm.ee_pose[3:]))
+        self.yaw = yaw_of(tick.arm.ee_pose[3:])
+        self.rot = down_rotation(self.yaw)
         self.lo, self.hi = hand_region(p.bounds_min, p.bounds_max, self.rot, owner.margin)
         n_rows = int(math.ceil((self.hi[1] - self.lo[1]) / p.row_spacing_m - 1e-9)) + 1
         self.rows = np.linspace(self.lo[1], self.hi[1], n_rows) if n_rows > 1 else np.array([self.lo[1]])
@@ -537,13 +539,16 @@ class _Exploration:
                            measurements={**self.owner.measurements, "count": 0.0},
                            outputs={"strategy": "exploration", "explored_m": self.explored, "count": 0})
         point, what = found
+        rot = self._turn(point)
+        lo, hi = (self.lo, self.hi) if rot is self.rot else \
+            hand_region(self.p.bounds_min, self.p.bounds_max, rot, self.owner.margin)
         # over an object by a wall the point past the contact can be where the open fingers land on the wall
-        xy = np.clip(point[:2], self.lo, self.hi)
+        xy = np.clip(point[:2], lo, hi)
         top = np.array([xy[0], xy[1], self.owner.top_z()])
-        out = self.owner._found(self.owner._hand_over(top, self.rot), self.rot, what,
+        out = self.owner._found(self.owner._hand_over(top, rot), rot, what,
                                 contact_point=tuple(point.tolist()), explored_m=self.explored,
                                 avoided=self.avoided)
-        beyond = float(np.linalg.norm(point[:2] - xy))
+        beyond = float(np.linalg.norm(point[:2] - np.clip(point[:2], self.lo, self.hi)))
         kind = self.owner.embodiment.hand_kind
         if not (self.p.push_cornered and beyond > CORNERED_M and kind in HOOK_FINGER_M):
             return out
@@ -551,6 +556,17 @@ class _Exploration:
             out, event="cornered", outputs={**out.outputs, **self._push(point, HOOK_FINGER_M[kind])},
             message=f"{out.message}: {beyond * 100:.1f} cm beyond where the open hand fits, push it "
                     f"{self.p.push_m:.2f} m toward the middle")
+
+    def _turn(self, point: np.ndarray) -> np.ndarray:
+        """The hand's orientation (3, 3) over an object felt at ``point`` (3,): the sweep's; where a grasp
+        failed (a remembered place within ``avoid_radius_m``), a quarter turn about the hand's axis, drawn
+        half the time, so that a retry closes the fingers the other way across it.  (Over the bus a soup can
+        lying along the fingers' closing line, 10 cm long, was felt and approached within 1.5 cm of its
+        middle three times running, and each time the fingertips landed on its ends, Dec. 25.)"""
+        near = any(math.dist(point[:2], q[:2]) < self.p.avoid_radius_m for q in self.avoided)
+        if not near or int(self.owner.rng.integers(2)) == 0:
+            return self.rot
+        return down_rotation(self.yaw + math.pi / 2)
 
     def _push(self, point: np.ndarray, hook: tuple[float, float]) -> dict:
         """The push out of a corner of the object felt at ``point`` (3,) (perception's :func:`push_frame`):
