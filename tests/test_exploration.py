@@ -173,21 +173,32 @@ def test_exploration_of_an_empty_box_sweeps_all_of_it_then_none_left():
     assert cell.tick_of(SIDE).arm.ee_pose[2] > inputs["over_z"] + FINGERTIP_M["barrett"] - 0.01
 
 
-def test_exploration_approaches_no_nearer_the_walls_than_its_sweep():
-    """A contact by a wall, and the lead past it, can put the point over the wall's top: the approach keeps
-    the open hand inside the region, as the sweep does (a fingertip on a wall's top hooks the wall)."""
+def _sweeping(extra=lambda inputs: {}) -> tuple:
+    """An exploration of the empty_box cell's box, made but not run, its draws seeded with 0: (its
+    ``_Exploration``, the primitive, the cell's tick, the box's inputs); ``extra(inputs)``: more params."""
     from services.executor.primitives.strategies import _Exploration
 
     cell = InProcessCell("empty_box", seed=SEED)
     tick = cell.tick_of(SIDE)
     inputs = box_inputs(SEED, tick.arm.ee_pose[3:])
     values = {"strategy": "exploration", "bounds_min": inputs["box_min"], "bounds_max": inputs["box_max"],
-              "top_m": inputs["over_z"], "floor_z_m": inputs["floor_z"]}
+              "top_m": inputs["over_z"], "floor_z_m": inputs["floor_z"], **extra(inputs)}
     prim = ApproachVector(make_params(ApproachVectorParams, values), CommonParams(timeout_s=TIMEOUT_S),
                           cell.embodiment(SIDE))
-    ex = _Exploration(prim, tick)
-    prim.rng = np.random.default_rng(0)
-    prim.draw_seed = 0
+    prim.rng, prim.draw_seed = np.random.default_rng(0), 0
+    return _Exploration(prim, tick), prim, tick, inputs
+
+
+def _middle_over_floor(inputs) -> tuple[float, float, float]:
+    """The middle of the box's inside, 15 cm over its floor (m): where a hand is after a failed grasp."""
+    x, y = ((a + b) / 2 for a, b in zip(inputs["box_min"][:2], inputs["box_max"][:2], strict=True))
+    return (x, y, inputs["floor_z"] + 0.15)
+
+
+def test_exploration_approaches_no_nearer_the_walls_than_its_sweep():
+    """A contact by a wall, and the lead past it, can put the point over the wall's top: the approach keeps
+    the open hand inside the region, as the sweep does (a fingertip on a wall's top hooks the wall)."""
+    ex, prim, tick, inputs = _sweeping()
     inside = (ex.lo + ex.hi) / 2
     for point in ([ex.hi[0] + 0.03, ex.hi[1] + 0.02], [ex.lo[0] - 0.05, inside[1]], inside.tolist()):
         ex.found = (np.array([*point, inputs["floor_z"] + 0.03]), "a test contact")
@@ -242,16 +253,8 @@ def test_an_object_felt_past_a_wall_is_placed_inside_the_box():
     from types import SimpleNamespace
 
     from services.executor.primitive import Outcome
-    from services.executor.primitives.strategies import _Exploration
 
-    cell = InProcessCell("empty_box", seed=SEED)
-    tick = cell.tick_of(SIDE)
-    inputs = box_inputs(SEED, tick.arm.ee_pose[3:])
-    values = {"strategy": "exploration", "bounds_min": inputs["box_min"], "bounds_max": inputs["box_max"],
-              "top_m": inputs["over_z"], "floor_z_m": inputs["floor_z"]}
-    prim = ApproachVector(make_params(ApproachVectorParams, values), CommonParams(timeout_s=TIMEOUT_S),
-                          cell.embodiment(SIDE))
-    ex = _Exploration(prim, tick)
+    ex, prim, tick, inputs = _sweeping()
     ex.leg, ex.child = "sweep", SimpleNamespace(direction=np.array([-1.0, 0.0, 0.0]))
     here = np.array([ex.lo[0] + 0.01, 0.0, inputs["floor_z"] + 0.16])
     felt = Outcome("contact", "wrist", outputs={"sensor": "wrist", "contact_point": tuple(here)})
@@ -269,18 +272,8 @@ def test_a_retry_where_a_grasp_failed_turns_the_hand_a_quarter_turn_half_the_tim
     a quarter turn from it, drawn: a retry closes the fingers across what the first grasp closed along (a
     soup can lying along the closing line, its ends under the fingertips three times running over the bus).
     The turned hand fits where it is put; an object felt anywhere else keeps the sweep's yaw."""
-    from services.executor.primitives.strategies import _Exploration
-
-    cell = InProcessCell("empty_box", seed=SEED)
-    tick = cell.tick_of(SIDE)
-    inputs = box_inputs(SEED, tick.arm.ee_pose[3:])
-    middle = [(a + b) / 2 for a, b in zip(inputs["box_min"], inputs["box_max"], strict=True)]
-    failed = (middle[0], middle[1], inputs["floor_z"] + 0.15)
-    values = {"strategy": "exploration", "bounds_min": inputs["box_min"], "bounds_max": inputs["box_max"],
-              "top_m": inputs["over_z"], "floor_z_m": inputs["floor_z"], "avoid_position": failed}
-    prim = ApproachVector(make_params(ApproachVectorParams, values), CommonParams(timeout_s=TIMEOUT_S),
-                          cell.embodiment(SIDE))
-    ex = _Exploration(prim, tick)
+    ex, prim, tick, inputs = _sweeping(lambda inputs: {"avoid_position": _middle_over_floor(inputs)})
+    middle = _middle_over_floor(inputs)
     turns = {"there": set(), "elsewhere": set()}
     for seed in range(8):
         for where, xy in (("there", middle[:2]), ("elsewhere", (ex.hi[0], ex.hi[1]))):
@@ -302,17 +295,9 @@ def test_an_object_felt_beyond_where_the_open_hand_fits_is_pushed_toward_the_mid
     is ``cornered``: the hook's pressing finger over it, the hand's x and the push toward the region's
     middle; a point within it, or nearer than that beyond it, is ``found`` as before."""
     from services.executor.primitives.perception import HOOK_FINGER_M, PUSH_CLEARANCE_M
-    from services.executor.primitives.strategies import CORNERED_M, _Exploration
+    from services.executor.primitives.strategies import CORNERED_M
 
-    cell = InProcessCell("empty_box", seed=SEED)
-    tick = cell.tick_of(SIDE)
-    inputs = box_inputs(SEED, tick.arm.ee_pose[3:])
-    values = {"strategy": "exploration", "bounds_min": inputs["box_min"], "bounds_max": inputs["box_max"],
-              "top_m": inputs["over_z"], "floor_z_m": inputs["floor_z"], "push_cornered": True}
-    prim = ApproachVector(make_params(ApproachVectorParams, values), CommonParams(timeout_s=TIMEOUT_S),
-                          cell.embodiment(SIDE))
-    ex = _Exploration(prim, tick)
-    prim.rng, prim.draw_seed = np.random.default_rng(0), 0
+    ex, prim, tick, inputs = _sweeping(lambda inputs: {"push_cornered": True})
     middle = (ex.lo + ex.hi) / 2
     x_off, depth = HOOK_FINGER_M["barrett"]
     corner = [ex.hi[0] + 0.02, ex.lo[1] - 0.03]
