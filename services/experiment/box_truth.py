@@ -14,7 +14,7 @@ import numpy as np
 import zenoh
 
 from common import codec, keys
-from common.geometry import quat_to_rot
+from common.geometry import quat_to_rot, yaw_of
 from common.messages import ObjectTruth, TruthState
 from common.scenario import OBJECT_PREFIX, BoxFixture, load_scenario, object_info
 
@@ -53,7 +53,7 @@ class BoxJudge:
     def inside(self, truth: TruthState) -> list[str]:
         """The names of the objects of ``truth`` whose centre is inside the box."""
         x, y, z = self.box.pose[:3]
-        yaw = 2.0 * math.atan2(self.box.pose[6], self.box.pose[3])  # the box turns about z only
+        yaw = yaw_of(self.box.pose[3:])  # the box turns about z only
         c, s = math.cos(yaw), math.sin(yaw)
         half_x, half_y = (n / 2 + IN_BOX_MARGIN_M for n in self.box.inner_size[:2])
         inside = []
@@ -76,11 +76,6 @@ def box_judge(seed: int, scenario: str = "empty_box") -> BoxJudge:
         fx, fy = info.footprint_center
         centres[OBJECT_PREFIX + pl.instance] = (fx, fy, (info.bottom + info.height) / 2)
     return BoxJudge(drawn.box, centres)
-
-
-def objects_in_box(judge: BoxJudge, truth: TruthState) -> list[str]:
-    """The names of the objects of ``truth`` in the box (:meth:`BoxJudge.inside`)."""
-    return judge.inside(truth)
 
 
 class BoxWatch:

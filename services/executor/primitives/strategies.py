@@ -539,16 +539,16 @@ class _Exploration:
                            measurements={**self.owner.measurements, "count": 0.0},
                            outputs={"strategy": "exploration", "explored_m": self.explored, "count": 0})
         point, what = found
-        rot = self._turn(point)
-        lo, hi = (self.lo, self.hi) if rot is self.rot else \
-            hand_region(self.p.bounds_min, self.p.bounds_max, rot, self.owner.margin)
         # over an object by a wall the point past the contact can be where the open fingers land on the wall
-        xy = np.clip(point[:2], lo, hi)
+        fits = np.clip(point[:2], self.lo, self.hi)
+        rot = self._turn(point)
+        xy = fits if rot is self.rot else \
+            np.clip(point[:2], *hand_region(self.p.bounds_min, self.p.bounds_max, rot, self.owner.margin))
         top = np.array([xy[0], xy[1], self.owner.top_z()])
         out = self.owner._found(self.owner._hand_over(top, rot), rot, what,
                                 contact_point=tuple(point.tolist()), explored_m=self.explored,
                                 avoided=self.avoided)
-        beyond = float(np.linalg.norm(point[:2] - np.clip(point[:2], self.lo, self.hi)))
+        beyond = float(np.linalg.norm(point[:2] - fits))
         kind = self.owner.embodiment.hand_kind
         if not (self.p.push_cornered and beyond > CORNERED_M and kind in HOOK_FINGER_M):
             return out
