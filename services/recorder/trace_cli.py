@@ -1,4 +1,4 @@
-"""``mp trace``: look into a recorded MCAP file -- ``info``, ``cat``, ``plot``.
+"""``mp trace``: look into a recorded MCAP file -- ``info``, ``cat``, ``plot``, ``contacts``.
 
 Decoding uses plain ``json`` and the ``mcap`` reader only, so that a trace stays
 readable without this project's message classes.  Files cut short by ``kill -9`` are
@@ -9,6 +9,9 @@ Examples::
     mp trace info runs/20250101T120000Z-cell0.mcap
     mp trace cat runs/x.mcap --topic 'mp/cell0/arm/*/state' --limit 5
     mp trace plot runs/x.mcap --topic mp/cell0/arm/right/state --field wrench.2,wrench.0 -o fz.png
+    mp trace contacts runs/x.mcap --primitive grasp          # what each grasp touched first
+
+``contacts`` alone builds the cell again in MuJoCo (:mod:`services.recorder.contacts`).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ BRIEF_STRING_CHARS = 80  # --brief: longer strings (images) are shown as their l
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``trace`` and its subcommands on the ``mp`` command's subparsers."""
-    p = subparsers.add_parser("trace", help="inspect a recorded MCAP trace (info, cat, plot)",
+    p = subparsers.add_parser("trace", help="inspect a recorded MCAP trace (info, cat, plot, contacts)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="trace_command", metavar="SUBCOMMAND")
 
@@ -57,6 +60,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     plot.add_argument("-o", "--output", required=True, help="PNG file to write")
     plot.add_argument("--title", default=None)
     plot.set_defaults(func=cmd_plot)
+
+    con = sub.add_parser("contacts", help="the hand's contacts at instants, the cell rebuilt in MuJoCo")
+    con.add_argument("file")
+    when = con.add_mutually_exclusive_group(required=True)
+    when.add_argument("--at", type=float, action="append", metavar="S",
+                      help="sim time (s, the messages' stamps); repeatable")
+    when.add_argument("--primitive", metavar="NAME", help="each run of this primitive, at its first touch")
+    con.add_argument("--side", default="right", help="the arm and hand (default right)")
+    con.add_argument("--model", default="torso", help="the cell's model (the trace does not say; torso)")
+    con.add_argument("--margin-mm", type=float, default=3.0, help="list geoms this near too (default 3)")
+    con.add_argument("--json", action="store_true", help="one JSON object per instant")
+    con.set_defaults(func=cmd_contacts)
     return p
 
 
@@ -284,4 +299,46 @@ def cmd_plot(args) -> int:
     plt.close(fig)
     points = sum(len(xs) for xs, _ in series.values())
     print(f"wrote {args.output}: {len(series)} series, {points} points")
+    return 0
+
+
+# ---------------------------------------------------------------- contacts
+
+
+def cmd_contacts(args) -> int:
+    import math
+
+    from services.recorder import contacts
+
+    if not (math.isfinite(args.margin_mm) and args.margin_mm >= 0):
+        print(f"mp trace contacts: --margin-mm {args.margin_mm}: not a distance >= 0", file=sys.stderr)
+        return 2
+    if args.at and not all(math.isfinite(t) for t in args.at):
+        print(f"mp trace contacts: --at {args.at}: not a time in seconds", file=sys.stderr)
+        return 2
+    trace = _open(args.file)
+    if trace is None:
+        return 2
+    try:
+        rebuild = contacts.Rebuild(trace, side=args.side, model=args.model, margin_m=args.margin_mm / 1000)
+    except (ValueError, KeyError) as e:
+        print(f"mp trace contacts: {args.file}: {e}", file=sys.stderr)
+        return 2
+    if args.at:
+        instants = [(None, rebuild.at(int(round(t * NS_PER_S)))) for t in args.at]
+    else:
+        instants = rebuild.first_touches(args.primitive)
+        if not instants:
+            print(f"mp trace contacts: no {args.primitive!r} result in {args.file}", file=sys.stderr)
+            return 1
+    for k, (res, snap) in enumerate(instants):
+        if args.json:
+            extra = {} if res is None else {"primitive": res["primitive"], "event": res["event"],
+                                            "message": res["message"], "run": k}
+            print(json.dumps({**contacts.snapshot_json(snap), **extra}))
+            continue
+        head = f"t={snap.stamp_ns / NS_PER_S:.3f} s"
+        if res is not None:
+            head += f"  {res['primitive']} #{k} ({res['event']}: {res['message'][:70]})"
+        print("\n".join([head, *contacts.format_snapshot(snap)]))
     return 0
