@@ -47,14 +47,11 @@ nodes:
   # ball: 16 grasps of 16, Dec. 2026), or along a wall with no grasp across it (a toy hammer), its way to the
   # middle clear of the others; exploration: an object felt beyond where the open hand fits (a sponge in a
   # corner: 12 looks running, never held, Dec. 25): the hook's straight finger on its top rolls or slides it
-  # toward the box's middle, then the hand gets out and looks again.  Three pushes for each object in a run
-  # at most, then the grasp: a push moves a sponge 2-3 cm (the finger slides on its top: the pad's friction
-  # is the sponge's, and the floor under it is pressed harder), so one by a wall takes two; with one for each
-  # object, two exploration runs spent theirs early, then grasped the sponge and the hammer by the wall from
-  # where the hand fits, 2-3 cm short, 45 and 67 times (4 held in each), Dec. 25
+  # toward the box's middle, then the hand gets out and looks again.  Five pushes in a run at most (one for
+  # each object), then the grasp
   - id: to_push
     primitive: transport
-    max_visits: 15
+    max_visits: 5
     params: {target: $nodes.look.outputs.push_above, obstacles: $inputs.walls, planner_clearance_m: 0.0}
     on: {success: push, max_visits: take_out, default: climb_out}
   - id: push

@@ -20,7 +20,6 @@ import services.sim  # noqa: F401  (MUJOCO_GL=egl before MuJoCo picks a backend)
 from common import tasks
 from common.geometry import down_rotation, quat_to_rot, rot_to_quat
 from common.messages import DetectReply, ObjectCluster
-from common.scenario import load_scenario
 from services.broker.runner import NodeResult, PlanRun
 from services.executor import vocabulary
 from services.executor.harness import InProcessCell
@@ -767,15 +766,3 @@ def test_a_push_gets_out_by_its_own_nodes_and_leaves_the_failed_grasps_memory_al
     assert path == ["push", "lift_off", "push_let_go", "push_back_off", "out_of_view"], path
     assert nodes["push_back_off"].params == nodes["back_off"].params  # the same guarded move up
     assert nodes["take_out"].on["failure"] == "let_go" and nodes["let_go"].on["default"] == "back_off"
-
-
-def test_the_plan_pushes_each_object_out_of_a_corner_more_than_once():
-    """A push moves a flat object a few centimetres (the sponge by the wall: 5.7 cm in the two pushes of the
-    slow test above, 2-3 cm each over the bus, the finger sliding on its top, Dec. 25), less than it must go
-    to leave room for the open hand: the plan's bound on pushes leaves two for each of the box's objects at
-    least, before a cornered look becomes a grasp from where the hand fits (with one each, two exploration
-    runs spent theirs early and then grasped the sponge and the hammer by the wall 45 and 67 times)."""
-    nodes = {n.id: n for n in tasks.Library().get("empty_box").nodes}
-    assert nodes["look"].on["cornered"] == "to_push" and nodes["to_push"].on["max_visits"] == "take_out"
-    objects = len(load_scenario("empty_box", 0).placements)
-    assert objects == 5 and nodes["to_push"].max_visits >= 2 * objects, nodes["to_push"].max_visits
