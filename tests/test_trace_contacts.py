@@ -133,8 +133,8 @@ def test_each_run_of_a_primitive_is_shown_at_its_first_touch(capsys, tmp_path, t
 
 
 def test_bad_requests_are_named(capsys, tmp_path, touching):
-    """No recorded primitive of that name, a file without the recorder's scenario, a bad margin: a message
-    naming what is wrong, no traceback."""
+    """No recorded primitive of that name, a file without the recorder's scenario, a side the file has no
+    states of, an unknown cell model, a bad margin: a message naming what is wrong, no traceback."""
     path = tmp_path / "t.mcap"
     _record(path, touching)
     code, _, err = _run(capsys, path, "--primitive", "unscrew")
@@ -143,6 +143,10 @@ def test_bad_requests_are_named(capsys, tmp_path, touching):
     _record(bare, touching, metadata={"cell": CELL})
     code, _, err = _run(capsys, bare, "--at", 1.0)
     assert code == 2 and "no recorder 'run' metadata with cell, scenario and seed" in err
+    code, _, err = _run(capsys, path, "--at", 1.0, "--side", "left")
+    assert code == 2 and f"no {keys.arm_state(CELL, 'left')} messages" in err
+    code, _, err = _run(capsys, path, "--at", 1.0, "--model", "nosuch")
+    assert code == 2 and "no cell model" in err and "nosuch" in err
     code, _, err = _run(capsys, path, "--at", 1.0, "--margin-mm", "nan")
     assert code == 2 and "--margin-mm nan" in err
     code, _, err = _run(capsys, tmp_path / "missing.mcap", "--at", 1.0)

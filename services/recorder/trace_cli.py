@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import base64
 import json
+import math
 import sys
 from collections import defaultdict
 
@@ -306,9 +307,7 @@ def cmd_plot(args) -> int:
 
 
 def cmd_contacts(args) -> int:
-    import math
-
-    from services.recorder import contacts
+    from services.recorder import contacts  # MuJoCo and the models: only this subcommand needs them
 
     if not (math.isfinite(args.margin_mm) and args.margin_mm >= 0):
         print(f"mp trace contacts: --margin-mm {args.margin_mm}: not a distance >= 0", file=sys.stderr)
@@ -321,8 +320,8 @@ def cmd_contacts(args) -> int:
         return 2
     try:
         rebuild = contacts.Rebuild(trace, side=args.side, model=args.model, margin_m=args.margin_mm / 1000)
-    except (ValueError, KeyError) as e:
-        print(f"mp trace contacts: {args.file}: {e}", file=sys.stderr)
+    except (OSError, ValueError) as e:  # no run metadata or states of that side; no such cell model
+        print(f"mp trace contacts: {e}", file=sys.stderr)
         return 2
     if args.at:
         instants = [(None, rebuild.at(int(round(t * NS_PER_S)))) for t in args.at]
