@@ -89,6 +89,15 @@ INSTANCE_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 
 BOX_RGBA = (0.62, 0.47, 0.3, 1.0)
 BOX_FRICTION = (0.6, 0.005, 0.0001)
+#: The box floor's own friction (sliding, torsional, rolling) and contact dimension, used for everything on it
+#: (``BOX_FLOOR_PRIORITY`` over every other geom's 0): MuJoCo takes a contact's friction as the larger of its
+#: two geoms', so a sponge (1.0) or a duck (0.9) held the floor as hard as the fingertip pads (1.0) held its
+#: top, and the slide could not move a sponge by a wall (2-3 cm a push, the finger sliding on its top, over
+#: the bus on Dec. 25).  Cardboard under a sponge is 0.6; condim 6 and the rolling friction keep a tennis
+#: ball from rolling on for ever (its own, 0.001).
+BOX_FLOOR_FRICTION = (0.6, 0.005, 0.001)
+BOX_FLOOR_CONDIM = 6
+BOX_FLOOR_PRIORITY = 1
 #: Contact impedance of every object geom (the files' defaults) and of the box: stiffer than
 #: MuJoCo's default (0.9, 0.95) so that objects resting on each other do not creep.
 OBJECT_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
@@ -774,9 +783,11 @@ def _add_box(spec: mujoco.MjSpec, box: BoxFixture) -> None:
         "wall_yn": ((ix / 2, w / 2, hz), (0.0, -iy / 2 - w / 2, hz)),
     }
     for part, (half, pos) in parts.items():
+        floor = part == "floor"
         body.add_geom(name=f"{BOX_BODY}_{part}", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(half),
-                      pos=list(pos), rgba=list(BOX_RGBA), friction=list(BOX_FRICTION), condim=4,
-                      solimp=list(OBJECT_SOLIMP))
+                      pos=list(pos), rgba=list(BOX_RGBA), solimp=list(OBJECT_SOLIMP),
+                      friction=list(BOX_FLOOR_FRICTION if floor else BOX_FRICTION),
+                      condim=BOX_FLOOR_CONDIM if floor else 4, priority=BOX_FLOOR_PRIORITY if floor else 0)
 
 
 def _add_target(spec: mujoco.MjSpec, area: TargetArea) -> None:

@@ -36,12 +36,14 @@ nodes:
     # are taken last: a still world fails the same grasp the same way (one object missed 16 looks running,
     # three others left, Dec. 2026).  With that memory every look prefers an object with room (clear_first
     # 1.0): a quarter of the looks taking the first drawn, room or not, was the primitive's own way out of
-    # the loop, and its F3 then landed on a neighbour's top (run 05, Dec. 2026)
+    # the loop, and its F3 then landed on a neighbour's top (run 05, Dec. 2026).  Exploration goes over
+    # where a push left the object, once, rather than sweep: its rows push a light object back to a wall
     params: {strategy: $inputs.strategy, bounds_min: $inputs.box_min, bounds_max: $inputs.box_max,
              pick: $inputs.pick, seed: $inputs.seed, above_m: 0.2, top_m: $inputs.over_z,
              floor_z_m: $inputs.floor_z, error: $inputs.error, timeout_s: 300.0, push_cornered: true,
              avoid_position: $nodes.back_off.outputs.start_position | null,
-             avoid_earlier: "$nodes.look.outputs.avoided | []", clear_first: 1.0}
+             avoid_earlier: "$nodes.look.outputs.avoided | []", clear_first: 1.0,
+             pushed_to: $nodes.push.outputs.end_pose | null, pushed_seen: $nodes.look.outputs.pushed_seen | null}
     on: {found: take_out, cornered: to_push, none_left: success, max_visits: failure, default: failure}
   # vision: an object in a corner, where every approach puts an open finger on a wall's top (a tennis
   # ball: 16 grasps of 16, Dec. 2026), or along a wall with no grasp across it (a toy hammer), its way to the

@@ -319,3 +319,35 @@ def test_an_object_felt_beyond_where_the_open_hand_fits_is_pushed_toward_the_mid
     target = np.array(out["push_target"])
     assert np.allclose(target - push[:3], [*(0.08 * toward), 0.0], atol=1e-9)
     assert out["push_above"][2] == pytest.approx(push[2] + prim.params.above_m)
+
+
+def test_the_look_after_a_push_goes_over_where_the_pressing_finger_left_the_object_once():
+    """``pushed_to`` (the slide's end pose): the look is ``found`` at once, over the hook's pressing finger
+    there, at the hand's yaw, without moving (a sweep's rows pushed a sponge 6.5 cm off a wall back against
+    it, Dec. 25); it outputs the pose as ``pushed_seen``, and a look given the same pose as seen sweeps."""
+    from services.executor.primitives.perception import HOOK_FINGER_M
+
+    ex, prim, tick, inputs = _sweeping(lambda inputs: {"push_cornered": True})
+    middle = (ex.lo + ex.hi) / 2
+    corner = [ex.hi[0] + 0.02, ex.lo[1] - 0.03]
+    ex.found = (np.array([*corner, inputs["floor_z"] + 0.03]), "a test contact")
+    cornered = ex._result(tick).outputs
+    end = (*cornered["push_target"], *cornered["push_approach"][3:])  # the slide ended at its target
+    finger = np.array(end[:3]) + quat_to_rot(end[3:]) @ [HOOK_FINGER_M["barrett"][0], 0.0, 0.0]
+    toward = (middle - corner) / np.linalg.norm(middle - corner)
+    assert np.allclose(finger[:2], np.array(corner) + 0.08 * toward, atol=FELT_TOL_M)  # the push's length on
+
+    _, after, tick, _ = _sweeping(lambda inputs: {"push_cornered": True, "pushed_to": end})
+    after.initialise(tick)
+    out = after.update(tick)
+    assert out.event == "found" and after.exploration is None, out.message
+    approach = np.array(out.outputs["approach"])
+    assert np.allclose(approach[:2], np.clip(finger[:2], ex.lo, ex.hi), atol=FELT_TOL_M), (approach, finger)
+    assert yaw_of(approach[3:]) == pytest.approx(ex.yaw, abs=1e-9)
+    assert out.outputs["pushed_seen"] == pytest.approx(end)
+
+    seen = out.outputs["pushed_seen"]
+    _, again, tick, _ = _sweeping(lambda inputs: {"pushed_to": end, "pushed_seen": seen})
+    assert again.initialise(tick) is not None and again.exploration is not None and again.outcome is None
+    ex_out = again.update(tick)
+    assert not hasattr(ex_out, "event")  # the first leg's commands: the descent into the box has begun

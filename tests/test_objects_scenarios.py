@@ -307,6 +307,29 @@ def test_box_is_fixed_with_walls_and_floor():
     assert np.allclose(data.xpos[box], scenario.box.pose[:3])
 
 
+def test_what_lies_on_the_box_floor_slides_on_the_floors_friction_not_its_own():
+    """A sponge (1.0) and a tennis ball (0.9) on the box floor (0.6): their contacts with it take the floor's
+    friction, not the larger of the two (MuJoCo's rule without a priority), so that a fingertip pad (1.0)
+    pressing on a sponge's top can slide it; the ball keeps a rolling friction and stays put."""
+    scenario = load_scenario("empty_box", 0)
+    model, data, caps = _cell(scenario)
+    _step(model, data, caps, SETTLE_S)
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{BOX_BODY}_floor")
+    seen = {}
+    for c in data.contact[:data.ncon]:
+        if floor in (c.geom1, c.geom2):
+            other = c.geom2 if c.geom1 == floor else c.geom1
+            name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, model.geom_bodyid[other])
+            seen[name] = (c.friction.copy(), c.dim, model.geom_friction[other][0])
+    for kind in ("sponge", "tennis_ball"):
+        friction, dim, own = next(v for k, v in seen.items() if kind in k)
+        assert own > model.geom_friction[floor][0], (kind, own)  # the test's point: its own is larger
+        assert friction[0] == pytest.approx(model.geom_friction[floor][0]), (kind, friction)
+        assert dim == 6 and friction[3] > 0.0, (kind, dim, friction)  # rolling friction: a ball stops
+    ball = _body(model, next(k for k in seen if "tennis_ball" in k))
+    assert _point_speed(model, data, ball, 0.0335) < REST_SPEED_MPS
+
+
 HELD_PUSH_N = 5.0  # sideways push on a bottle, N (a hand's nudge)
 HELD_TOL_M = 0.002  # a held bottle gives no more than this to the push (the weld is compliant)
 FREE_MIN_M = 0.01  # a free one is pushed at least this far

@@ -20,7 +20,10 @@
   and sweeps the next row -- and taken only when the sweep feels no other, the hand then turned a quarter
   turn half the time (drawn), so that a retry closes the fingers the other way.  With ``push_cornered``, an
   object felt more than :data:`CORNERED_M` beyond where the open hand fits (in a corner, by a wall) is
-  ``cornered``: vision's push outputs, the hook's finger over where it was felt, toward the middle.
+  ``cornered``: vision's push outputs, the hook's finger over where it was felt, toward the middle.  The
+  look after a push (``pushed_to``: the slide's end pose) goes straight over where the pressing finger left
+  the object, once: a sweep's guarded rows push a light object along until the wrist feels it, which is
+  against a wall again.
   ``none_left`` after the whole trajectory without a contact.
 
 ``error`` adds the chapter's perturbation to the approach (seeded, recorded in the outputs):
@@ -153,6 +156,13 @@ class ApproachVectorParams:
         doc="vision, exploration: more places (3,) taken last: the last look's `avoided`")
     avoid_radius_m: float = param(AVOID_RADIUS_M, unit="m", lo=0.0, hi=0.5,
                                   doc="vision, exploration: see avoid_position")
+    pushed_to: tuple[float, ...] | None = param(
+        None, length=7, lo=-5.0, hi=5.0,
+        doc="exploration: the hand pose (x y z m, quaternion w x y z) a push (the slide) ended at: the "
+            "look goes over where its pressing finger left the object, without the sweep (see module); "
+            "taken once, unless it is pushed_seen")
+    pushed_seen: tuple[float, ...] | None = param(
+        None, length=7, lo=-5.0, hi=5.0, doc="exploration: the last look's `pushed_seen` (its pushed_to)")
 
     def validate(self) -> None:
         check_bounds(self.bounds_min, self.bounds_max)
@@ -230,7 +240,10 @@ class ApproachVector(Primitive):
         self.draw_seed = (self.params.seed * 1_000_003 + tick.stamp_ns) % 2**31
         self.rng = np.random.default_rng(self.draw_seed)
         if self.params.strategy == "exploration":
-            self.exploration = _Exploration(self, tick)
+            if self._pushed_new():
+                self.outcome = self._over_pushed(tick)
+            else:
+                self.exploration = _Exploration(self, tick)
         elif self.vision is not None:
             return self.vision.initialise(tick)
         else:
@@ -239,9 +252,9 @@ class ApproachVector(Primitive):
 
     def update(self, tick: Tick) -> Commands | Outcome:
         if self.outcome is not None:
-            return self.outcome
+            return self._seen_push(self.outcome)
         if self.exploration is not None:
-            return self.exploration.update(tick)
+            return self._seen_push(self.exploration.update(tick))
         result = self.vision.update(tick)
         if isinstance(result, Outcome):
             self.outcome = self._seen(result)
@@ -277,6 +290,39 @@ class ApproachVector(Primitive):
         lo, hi = hand_region(bmin, bmax, rot, self.margin)
         point = np.array([*self.rng.uniform(lo, hi), self.top_z()])
         return self._found(self._hand_over(point, rot), rot, "random point in the region")
+
+    def _pushed_new(self) -> bool:
+        """Whether ``pushed_to`` is a push the last look has not seen (exploration goes over it)."""
+        p = self.params
+        return p.pushed_to is not None and (p.pushed_seen is None or
+                                            not np.allclose(p.pushed_to, p.pushed_seen, atol=1e-9))
+
+    def _seen_push(self, result: Commands | Outcome) -> Commands | Outcome:
+        """An exploration outcome with ``pushed_seen`` (``pushed_to`` or the last look's), so that the next
+        look goes over a push once only."""
+        seen = self.params.pushed_to if self.params.pushed_to is not None else self.params.pushed_seen
+        if not isinstance(result, Outcome) or seen is None:
+            return result
+        return dataclasses.replace(result, outputs={**result.outputs, "pushed_seen": tuple(seen)})
+
+    def _over_pushed(self, tick: Tick) -> Outcome:
+        """``found`` over where the push in ``pushed_to`` left the object: under the hook's pressing finger at
+        the slide's end (the slide kept it pressed on the object's top), at the hand's yaw, where the open
+        hand fits.  A sweep would push a light object along its row until the wrist felt it: over the bus a
+        sponge pushed 6.5 cm off the +x wall was swept back against it and said cornered again, push after
+        push (Dec. 25)."""
+        end = np.asarray(self.params.pushed_to, dtype=float)
+        kind = self.embodiment.hand_kind
+        finger = end[:3] + quat_to_rot(end[3:]) @ np.array([HOOK_FINGER_M.get(kind, (0.0, 0.0))[0], 0.0, 0.0])
+        rot = down_rotation(yaw_of(tick.arm.ee_pose[3:]))
+        lo, hi = hand_region(self.params.bounds_min, self.params.bounds_max, rot, self.margin)
+        xy = np.clip(finger[:2], lo, hi)
+        point = np.array([xy[0], xy[1], self.top_z()])
+        return self._found(self._hand_over(point, rot), rot, "over where the push left the object",
+                           contact_point=tuple(float(v) for v in finger), explored_m=0.0,
+                           avoided=avoided_places(self.params.avoid_earlier, self.params.avoid_position,
+                                                  self.params.avoid_radius_m,
+                                                  (self.params.bounds_min, self.params.bounds_max)))
 
     def _seen(self, result: Outcome) -> Outcome:
         """The vision strategy's outcome from detect_objects': ``found`` (or ``cornered``) with the error
