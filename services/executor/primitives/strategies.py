@@ -15,15 +15,15 @@
   ``sweep_height_m`` and sweeps the box in rows along base x, ``row_spacing_m`` apart, until the wrist or
   a fingertip feels a contact: an object, approached from the top over the contact point (a little past
   it, ``lead_m``: the touching fingertip is at the object's near side; no nearer the region's sides than the
-  sweep).  The hand then rises back over the box.  An object felt within ``avoid_radius_m`` of where the
-  last grasps failed (``avoid_position``, ``avoid_earlier``, as vision's) is passed by -- the hand backs off
-  and sweeps the next row -- and taken only when the sweep feels no other, the hand then turned a quarter
-  turn half the time (drawn), so that a retry closes the fingers the other way.  With ``push_cornered``, an
-  object felt more than :data:`CORNERED_M` beyond where the open hand fits (in a corner, by a wall) is
-  ``cornered``: vision's push outputs, the hook's finger over where it was felt, toward the middle.  The
-  look after a push (``pushed_to``: the slide's end pose) goes straight over where the pressing finger left
-  the object, once: a sweep's guarded rows push a light object along until the wrist feels it, which is
-  against a wall again.
+  sweep).  The hand then rises back over the box.  An object felt (or approached: by a wall, the clipped
+  point) within ``avoid_radius_m`` of where the last grasps failed (``avoid_position``, ``avoid_earlier``,
+  as vision's) is passed by -- the hand backs off and sweeps the next row -- and taken only when the sweep
+  feels no other, the hand then turned a quarter turn half the time (drawn), so that a retry closes the
+  fingers the other way.  With ``push_cornered``, an object felt more than :data:`CORNERED_M` beyond
+  where the open hand fits (in a corner, by a wall) is ``cornered``: vision's push outputs, the hook's
+  finger over where it was felt, toward the middle.  The look after a push (``pushed_to``: the slide's end
+  pose) goes straight over where the pressing finger left the object, once: a sweep's guarded rows push a
+  light object along until the wrist feels it, which is against a wall again.
   ``none_left`` after the whole trajectory without a contact.
 
 ``error`` adds the chapter's perturbation to the approach (seeded, recorded in the outputs):
@@ -549,13 +549,23 @@ class _Exploration:
         """An object felt at ``point`` (3,) within ``avoid_radius_m`` (x, y) of where a last grasp failed:
         kept for the end of the sweep (a still world fails the same grasp the same way: over the bus, one
         sponge was felt and missed 30 looks running, Dec. 24) and passed by; True then."""
-        near = [i for i, q in enumerate(self.avoided) if math.dist(point[:2], q[:2]) < self.p.avoid_radius_m]
+        near = self._near_avoided(point)
         if not near:
             return False
         what = f"{result.outputs.get('sensor', '?')} contact {where}, taken last (a grasp failed there)"
         self.passed_by.append((max(near), point, what))
         self.owner.measurements["passed"] = float(len(self.passed_by))
         return True
+
+    def _near_avoided(self, point: np.ndarray) -> list[int]:
+        """The indices in ``avoided`` of the places within ``avoid_radius_m`` (x, y) of the object felt at
+        ``point`` (3,) or of where the open hand goes over it (the point clipped into the hand's region): a
+        place is where a grasp began, over the clipped point by a wall.  (A tennis ball a sweep rolled
+        against the +x wall was felt 3.6 cm beyond its failed approach, farther than the radius, and taken
+        again over the same clipped point, Dec. 25.)"""
+        fits = np.clip(point[:2], self.lo, self.hi)
+        return [i for i, q in enumerate(self.avoided)
+                if min(math.dist(point[:2], q[:2]), math.dist(fits, q[:2])) < self.p.avoid_radius_m]
 
     def _fallback(self) -> tuple[np.ndarray, str] | None:
         """With every object felt passed by, the one whose latest failure is the oldest (the first felt of
@@ -609,8 +619,7 @@ class _Exploration:
         half the time, so that a retry closes the fingers the other way across it.  (Over the bus a soup can
         lying along the fingers' closing line, 10 cm long, was felt and approached within 1.5 cm of its
         middle three times running, and each time the fingertips landed on its ends, Dec. 25.)"""
-        near = any(math.dist(point[:2], q[:2]) < self.p.avoid_radius_m for q in self.avoided)
-        if not near or int(self.owner.rng.integers(2)) == 0:
+        if not self._near_avoided(point) or int(self.owner.rng.integers(2)) == 0:
             return self.rot
         return down_rotation(self.yaw + math.pi / 2)
 
