@@ -290,6 +290,28 @@ def test_a_retry_where_a_grasp_failed_turns_the_hand_a_quarter_turn_half_the_tim
     assert turns == {"there": {0, 90}, "elsewhere": {0}}, turns
 
 
+def test_an_object_approached_where_a_grasp_failed_is_passed_by_though_felt_beyond_the_radius():
+    """By a wall the approach is the felt point clipped into the hand's region, and that is where the
+    grasp began (``avoid_position``): the same object felt again 3.6 cm past it, out of ``avoid_radius_m``,
+    is still passed by (a tennis ball rolled against the +x wall was taken again over the same clipped
+    point, Dec. 25); an object felt as far from the place, but approached elsewhere, is not."""
+    from services.executor.primitive import Outcome
+
+    ex, prim, tick, inputs = _sweeping()
+    middle = (ex.lo + ex.hi) / 2
+    z = inputs["floor_z"] + 0.03
+    clipped = (float(ex.hi[0]), float(middle[1]), z)
+    ex.avoided = [clipped]
+    radius = prim.params.avoid_radius_m
+    felt = Outcome("contact", "wrist", outputs={"sensor": "wrist"})
+    beyond = np.array([ex.hi[0] + radius + 0.006, middle[1], z])  # past the region's side
+    assert math.dist(beyond[:2], clipped[:2]) > radius
+    assert ex._pass_by(beyond, felt, "sweeping")
+    inside = np.array([ex.hi[0] - radius - 0.005, middle[1], z])  # as far, the other way: approached there
+    assert not ex._pass_by(inside, felt, "sweeping")
+    assert prim.measurements["passed"] == 1.0
+
+
 def test_an_object_felt_beyond_where_the_open_hand_fits_is_pushed_toward_the_middle_first():
     """With push_cornered, a point more than CORNERED_M beyond the sweep's region (a sponge in a corner)
     is ``cornered``: the hook's pressing finger over it, the hand's x and the push toward the region's
