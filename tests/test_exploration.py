@@ -312,6 +312,91 @@ def test_an_object_approached_where_a_grasp_failed_is_passed_by_though_felt_beyo
     assert prim.measurements["passed"] == 1.0
 
 
+def _at(tick, xyz):
+    """``tick`` with the hand at ``xyz`` (3,) m, base frame, its orientation kept."""
+    return dataclasses.replace(tick, arm=dataclasses.replace(tick.arm, ee_pose=(*xyz, *tick.arm.ee_pose[3:])))
+
+
+def _leg_done(ex, tick, xyz, event="no_contact", point=None):
+    """End the running leg at ``xyz`` with ``event`` (a contact at ``point`` (3,) m, a fingertip's pad)."""
+    from services.executor.primitive import Outcome
+
+    outputs = {} if point is None else {"sensor": "tactile:f2", "contact_point": tuple(point)}
+    ex.child.start(_at(tick, xyz))  # as the leg does once under way: its direction and conditions
+    return ex._next(_at(tick, xyz), Outcome(event, "a test leg", outputs=outputs))
+
+
+def test_an_object_passed_by_is_hopped_over_and_the_row_goes_on_past_it():
+    """A sweep along +x feels an object where a grasp failed: the hand backs off, rises to the approach
+    height, goes HOP_M on along the row, lands at the sweep height and sweeps on to the row's end (the row
+    used to end there: over the bus a soup can and a hammer in the middle hid a sponge and a ball by the +x
+    wall from every sweep, Dec. 25).  Landing on an object hops again (at the row's end, onto the next
+    row); a step that meets one hops onto its row and on along it."""
+    from services.executor.primitives.strategies import BACK_OFF_M, HOP_M
+
+    ex, prim, tick, inputs = _sweeping()
+    middle = (ex.lo + ex.hi) / 2
+    sweep_z = inputs["floor_z"] + ex.tip + prim.params.sweep_height_m
+    row_y = float(ex.rows[0])
+    here = np.array([middle[0] - 0.05, row_y, sweep_z])
+    ex.avoided = [(middle[0], row_y, sweep_z)]
+    ex._begin("sweep", _at(tick, here), (1.0, 0.0, 0.0), ex.hi[0] - here[0])
+    pad = np.array([middle[0], row_y, inputs["floor_z"] + 0.03])
+    _leg_done(ex, tick, here, "contact", pad)
+    assert ex.leg == "back" and prim.measurements["passed"] == 1.0
+    backed = here - [BACK_OFF_M, 0.0, 0.0]
+    _leg_done(ex, tick, backed)
+    assert ex.leg == "hop_up"
+    assert ex.child.params.max_distance_m == pytest.approx(ex.top_hand_z - sweep_z)
+    top = np.array([*backed[:2], ex.top_hand_z])
+    _leg_done(ex, tick, top)
+    assert ex.leg == "hop_over" and np.allclose(ex.child.params.direction, [1.0, 0.0, 0.0])
+    assert ex.child.params.max_distance_m == pytest.approx(HOP_M)
+    over = top + [HOP_M, 0.0, 0.0]
+    _leg_done(ex, tick, over)
+    assert ex.leg == "land" and np.allclose(ex.child.params.direction, [0.0, 0.0, -1.0])
+    assert ex.child.params.max_distance_m == pytest.approx(ex.top_hand_z - sweep_z)
+    again = np.array([*over[:2], inputs["floor_z"] + ex.tip + 0.03])
+    _leg_done(ex, tick, again, "contact", [*over[:2], inputs["floor_z"] + 0.03])  # the same object's top
+    assert ex.leg == "hop_up" and ex.found is None
+    assert np.allclose(ex.hop_to, over[:2] + [HOP_M, 0.0])
+    landed = np.array([*ex.hop_to, sweep_z])
+    _leg_done(ex, tick, landed)
+    assert ex.leg == "land"  # risen over where it lands: no hop_over
+    _leg_done(ex, tick, landed)
+    assert ex.leg == "sweep" and np.allclose(ex.child.params.direction, [1.0, 0.0, 0.0])
+    assert ex.child.params.max_distance_m == pytest.approx(ex.hi[0] - landed[0])
+    # landing on an object at the row's end: over onto the next row, to sweep it the other way
+    end = np.array([ex.hi[0], row_y, sweep_z])
+    ex._begin("land", _at(tick, end), (0.0, 0.0, -1.0), 0.1)
+    _leg_done(ex, tick, [*end[:2], inputs["floor_z"] + ex.tip + 0.03], "contact",
+              [*end[:2], inputs["floor_z"] + 0.03])
+    assert ex.leg == "hop_up" and ex.found is None and ex.row == 1
+    assert np.allclose(ex.hop_to, [ex.hi[0], ex.rows[1]])
+    _leg_done(ex, tick, [ex.hi[0], ex.rows[1], sweep_z])  # risen and landed on row 1 (no hop_over here)
+    _leg_done(ex, tick, [ex.hi[0], ex.rows[1], sweep_z])
+    assert ex.leg == "sweep" and np.allclose(ex.child.params.direction, [-1.0, 0.0, 0.0])
+    assert prim.measurements["hops"] == 3.0
+    # a step onto row 1 that meets an object passed by: hop onto row 1, land on it, hop along row 1
+    ex2, prim2, _, _ = _sweeping()
+    ex2.row, ex2.sweep_dir = 1, 1.0
+    at = np.array([ex2.hi[0], float(ex2.rows[0]) + 0.01, sweep_z])
+    ex2.avoided = [(ex2.hi[0], float(ex2.rows[1]) + 0.01, sweep_z)]
+    ex2._begin("step", _at(tick, at), (0.0, 1.0, 0.0), ex2.rows[1] - at[1])
+    _leg_done(ex2, tick, at, "contact", [ex2.hi[0], float(ex2.rows[1]), inputs["floor_z"] + 0.03])
+    _leg_done(ex2, tick, at - [0.0, BACK_OFF_M, 0.0])
+    assert ex2.leg == "hop_up" and np.allclose(ex2.hop_to, [ex2.hi[0], ex2.rows[1]])
+    on_row = np.array([ex2.hi[0], float(ex2.rows[1]), sweep_z])
+    _leg_done(ex2, tick, [*at[:2], ex2.top_hand_z])
+    assert ex2.leg == "hop_over" and np.allclose(ex2.child.params.direction, [0.0, 1.0, 0.0])
+    _leg_done(ex2, tick, [*on_row[:2], ex2.top_hand_z])
+    assert ex2.leg == "land"
+    _leg_done(ex2, tick, [*on_row[:2], inputs["floor_z"] + ex2.tip + 0.03], "contact",
+              [*on_row[:2], inputs["floor_z"] + 0.03])
+    assert ex2.leg == "hop_up" and ex2.sweep_dir == -1.0  # along row 1, the way it sweeps
+    assert np.allclose(ex2.hop_to, on_row[:2] - [HOP_M, 0.0])
+
+
 def test_an_object_felt_beyond_where_the_open_hand_fits_is_pushed_toward_the_middle_first():
     """With push_cornered, a point more than CORNERED_M beyond the sweep's region (a sponge in a corner)
     is ``cornered``: the hook's pressing finger over it, the hand's x and the push toward the region's

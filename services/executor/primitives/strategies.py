@@ -17,10 +17,10 @@
   it, ``lead_m``: the touching fingertip is at the object's near side; no nearer the region's sides than the
   sweep).  The hand then rises back over the box.  An object felt (or approached: by a wall, the clipped
   point) within ``avoid_radius_m`` of where the last grasps failed (``avoid_position``, ``avoid_earlier``,
-  as vision's) is passed by -- the hand backs off and sweeps the next row -- and taken only when the sweep
-  feels no other, the hand then turned a quarter turn half the time (drawn), so that a retry closes the
-  fingers the other way.  With ``push_cornered``, an object felt more than :data:`CORNERED_M` beyond
-  where the open hand fits (in a corner, by a wall) is ``cornered``: vision's push outputs, the hook's
+  as vision's) is passed by -- the hand backs off, hops over it and goes on with the row -- and taken only
+  when the sweep feels no other, the hand then turned a quarter turn half the time (drawn), so that a
+  retry closes the fingers the other way.  With ``push_cornered``, an object felt more than :data:`CORNERED_M`
+  beyond where the open hand fits (in a corner, by a wall) is ``cornered``: vision's push outputs, the hook's
   finger over where it was felt, toward the middle.  The look after a push (``pushed_to``: the slide's end
   pose) goes straight over where the pressing finger left the object, once: a sweep's guarded rows push a
   light object along until the wrist feels it, which is against a wall again.
@@ -393,7 +393,10 @@ class _Exploration:
     ``lift`` to the sweep height and ``sweep`` rows along base x joined by ``step`` moves along base y; a
     contact above the floor ends the search, and ``retreat`` takes the hand straight up to the approach
     height before the outcome.  A sweep that touches the floor (the velocity servo sinks a little over a
-    row) lifts and goes on.
+    row) lifts and goes on.  An object passed by (:meth:`_pass_by`) is hopped over: ``back`` off it,
+    ``hop_up`` to the approach height, ``hop_over`` :data:`HOP_M` on along the row (or onto the row a
+    step was going to), ``land`` at the sweep height, and on with the row; landing on an object hops
+    again.
     """
 
     def __init__(self, owner: ApproachVector, tick: Tick):
@@ -412,6 +415,8 @@ class _Exploration:
         self.explored = 0.0
         self.found: tuple[np.ndarray, str] | None = None
         self.resume: str | None = None  # the leg a floor contact interrupted, to go on with after the lift
+        self.hop_from = "sweep"  # the leg an object passed by interrupted, to go on with past it
+        self.hop_to: np.ndarray | None = None  # (2,) base x, y, m: where the hop lands
         # where the last grasps failed: an object felt there is taken only if the sweep finds no other
         self.avoided = avoided_places(p.avoid_earlier, p.avoid_position, p.avoid_radius_m,
                                       (p.bounds_min, p.bounds_max))
@@ -469,23 +474,73 @@ class _Exploration:
                     f"floor at z {self.floor} m: is floor_z_m right?"))
             if over_floor > p.object_height_m:
                 point = self._object_point(tick, here, result)
-                if not self._pass_by(point, result, "descending"):
-                    return self._object(tick, point, result,
-                                        f"descending, {over_floor * 1e3:.0f} mm over the floor")
+                if self._pass_by(point, result, "descending"):
+                    return self._hop(tick, "sweep")
+                return self._object(tick, point, result,
+                                    f"descending, {over_floor * 1e3:.0f} mm over the floor")
             return self._lift(tick, p.sweep_height_m - over_floor, resume=None)
+        if self.leg in ("hop_up", "hop_over", "land"):
+            return self._hopping(tick, result, over_floor)
         if contact and self.leg in ("sweep", "step"):
             if over_floor > p.object_height_m:
                 point, where = self._object_point(tick, here, result), f"{self.leg} of row {self.row}"
                 if self._pass_by(point, result, where):
+                    self.hop_from = self.leg
                     self._begin("back", tick, -np.asarray(self.child.direction), BACK_OFF_M, guarded=False)
                     return STOP
                 return self._object(tick, point, result, where)
             return self._lift(tick, p.sweep_height_m - over_floor, resume=self.leg)
-        if self.leg == "back":  # off an object passed by: on with the next row
-            return self._advance(tick, after="sweep")
+        if self.leg == "back":  # off an object passed by: over it, on with the row
+            return self._hop(tick, self.hop_from)
         if self.leg == "lift" and self.resume is not None:
             return self._continue(tick, self.resume)
         return self._advance(tick)
+
+    def _hop(self, tick: Tick, leg: str) -> Commands:
+        """Over an object passed by, from ``leg`` (``sweep``: on along the row, :data:`HOP_M` or to its end,
+        then the next row; ``step``: onto the row the step was going to): up to the approach height, where
+        no object reaches.  (A row ended at the first object passed by: over the bus a soup can and a toy
+        hammer in the box's middle, passed by in rows 0 and 1, hid a sponge and a tennis ball by the +x
+        wall from every sweep, 25 grasps running, Dec. 25.)"""
+        here = np.array(tick.arm.ee_pose[:3])
+        self.hop_from = leg
+        left = (self._target_x() - here[0]) * self.sweep_dir
+        if leg == "sweep" and left > 0.005:
+            self.hop_to = np.array([here[0] + self.sweep_dir * min(HOP_M, left), here[1]])
+        elif leg == "sweep" and self.row + 1 < len(self.rows):
+            self.row += 1
+            self.hop_from, self.hop_to = "step", np.array([here[0], self.rows[self.row]])
+        elif leg == "sweep":
+            return self._retreat(tick)
+        else:
+            self.hop_to = np.array([here[0], self.rows[self.row]])
+        self.owner.measurements["hops"] = self.owner.measurements.get("hops", 0.0) + 1.0
+        self._begin("hop_up", tick, (0.0, 0.0, 1.0), self.top_hand_z - here[2], guarded=False)
+        return STOP
+
+    def _hopping(self, tick: Tick, result: Outcome, over_floor: float) -> Commands:
+        """The leg after ``hop_up`` and ``hop_over``; after ``land``, on with the leg the hop was from."""
+        here = np.array(tick.arm.ee_pose[:3])
+        if self.leg == "hop_up":
+            move = self.hop_to - here[:2]
+            if float(np.linalg.norm(move)) > 1e-3:
+                d = move / np.linalg.norm(move)
+                self._begin("hop_over", tick, (d[0], d[1], 0.0), float(np.linalg.norm(move)), guarded=False)
+                return STOP
+        if self.leg in ("hop_up", "hop_over"):
+            down = here[2] - (self.floor + self.tip + self.p.sweep_height_m)
+            self._begin("land", tick, (0.0, 0.0, -1.0), down)
+            return STOP
+        if result.event != "contact":
+            return self._continue(tick, self.hop_from)
+        if over_floor <= self.p.object_height_m:
+            return self._lift(tick, self.p.sweep_height_m - over_floor, resume=self.hop_from)
+        # on an object: the one passed by, as a rule, met by a fingertip at its far part, placed too poorly
+        # to tell (in process a landing's wrist contact 7-10 cm from a duck passed by was taken for another
+        # object); what lies under a landing is met by the sweeps of the rows beside it
+        if self.hop_from == "step":  # on the row now, over the object: along it, as the row will sweep
+            self.sweep_dir = -self.sweep_dir
+        return self._hop(tick, "sweep")
 
     def _lift(self, tick: Tick, up_m: float, resume) -> Commands:
         self.resume = resume
@@ -670,9 +725,12 @@ def hand_region(bounds_min, bounds_max, rot: np.ndarray, margin) -> tuple[np.nda
     return np.where(lo <= hi, lo, mid), np.where(lo <= hi, hi, mid)
 
 
-LEGS = ("descend", "lift", "sweep", "step", "back", "retreat")
-#: How far the hand backs off an object the sweep passes by (m), before it steps to the next row.
+LEGS = ("descend", "lift", "sweep", "step", "back", "retreat", "hop_up", "hop_over", "land")
+#: How far the hand backs off an object the sweep passes by (m), before it hops over it.
 BACK_OFF_M = 0.02
+#: How far along the row a hop over an object passed by goes (m): about the objects' size across a row
+#: (a soup can lying across it, 6.6 cm); a longer one is landed on and hopped again.
+HOP_M = 0.06
 #: A lever longer than this (m) is not a fingertip contact (a wrench too small to place): not used.
 MAX_LEVER_M = 0.15
 
