@@ -134,7 +134,10 @@ def test_exploration_takes_a_failed_place_last_when_it_feels_no_other():
     again, _, prim = _explore(cell, avoid_position=tuple(first.outputs["approach"][:3]))
     assert again.event == "found" and "taken last" in again.message, again.message
     assert prim.measurements["passed"] >= 1.0
-    np.testing.assert_allclose(again.outputs["approach"], first.outputs["approach"], atol=0.01)
+    # over the same ball, the hand as the first time or turned a quarter turn (drawn: a retry that differs)
+    assert _nearest_kind(cell, ("tennis_ball",), again.outputs["approach"], prim)[1] < APPROACH_TOL_M
+    turn = (yaw_of(again.outputs["approach"][3:]) - yaw_of(first.outputs["approach"][3:])) % math.pi
+    assert min(turn, abs(turn - math.pi / 2), math.pi - turn) < 1e-3, turn
 
 
 @pytest.mark.slow
@@ -344,9 +347,13 @@ def test_an_object_passed_by_is_hopped_over_and_the_row_goes_on_past_it():
     pad = np.array([middle[0], row_y, inputs["floor_z"] + 0.03])
     _leg_done(ex, tick, here, "contact", pad)
     assert ex.leg == "back" and prim.measurements["passed"] == 1.0
+    # legs that meet nothing go at the transit speed, and feel nothing but a collision
+    transit, guarded = prim.params.transit_speed_m_s, prim.params.explore_speed_m_s
+    assert transit > guarded
+    assert ex.child.params.velocity_m_s == transit and ex.child.params.force_threshold_n == 50.0
     backed = here - [BACK_OFF_M, 0.0, 0.0]
     _leg_done(ex, tick, backed)
-    assert ex.leg == "hop_up"
+    assert ex.leg == "hop_up" and ex.child.params.velocity_m_s == transit
     assert ex.child.params.max_distance_m == pytest.approx(ex.top_hand_z - sweep_z)
     top = np.array([*backed[:2], ex.top_hand_z])
     _leg_done(ex, tick, top)
@@ -355,6 +362,7 @@ def test_an_object_passed_by_is_hopped_over_and_the_row_goes_on_past_it():
     over = top + [HOP_M, 0.0, 0.0]
     _leg_done(ex, tick, over)
     assert ex.leg == "land" and np.allclose(ex.child.params.direction, [0.0, 0.0, -1.0])
+    assert ex.child.params.velocity_m_s == guarded  # landing may meet an object
     assert ex.child.params.max_distance_m == pytest.approx(ex.top_hand_z - sweep_z)
     again = np.array([*over[:2], inputs["floor_z"] + ex.tip + 0.03])
     _leg_done(ex, tick, again, "contact", [*over[:2], inputs["floor_z"] + 0.03])  # the same object's top

@@ -133,6 +133,11 @@ class ApproachVectorParams:
             "open fingertips' reach and 1 cm")
     explore_speed_m_s: float = param(0.02, unit="m/s", lo=0.001, hi=0.1,
                                      doc="exploration: guarded-move speed")
+    transit_speed_m_s: float = param(0.05, unit="m/s", lo=0.001, hi=0.1,
+                                     doc="exploration: the speed of unguarded legs (lift, back, hop_up, "
+                                         "hop_over, retreat), which meet nothing (a collision stops them at "
+                                         "50 N); looks that hopped took up to 204 s of sim at the guarded "
+                                         "speed")
     explore_force_n: float = param(3.0, unit="N", lo=0.2, hi=50.0,
                                    doc="exploration: wrist |F| that is a contact (explore's "
                                        "CONTACT_THRESHOLD)")
@@ -396,7 +401,8 @@ class _Exploration:
     row) lifts and goes on.  An object passed by (:meth:`_pass_by`) is hopped over: ``back`` off it,
     ``hop_up`` to the approach height, ``hop_over`` :data:`HOP_M` on along the row (or onto the row a
     step was going to), ``land`` at the sweep height, and on with the row; landing on an object hops
-    again.
+    again.  The legs that feel (``descend``, ``sweep``, ``step``, ``land``) go at ``explore_speed_m_s``,
+    the others at ``transit_speed_m_s``.
     """
 
     def __init__(self, owner: ApproachVector, tick: Tick):
@@ -435,7 +441,8 @@ class _Exploration:
         force, tactile = (p.explore_force_n, p.explore_tactile_n) if guarded else (50.0, 50.0)
         params = make_params(ExploreParams, {
             "direction": tuple(float(v) for v in direction), "frame": "base", "force_threshold_n": force,
-            "tactile_threshold_n": tactile, "velocity_m_s": p.explore_speed_m_s,
+            "tactile_threshold_n": tactile,
+            "velocity_m_s": p.explore_speed_m_s if guarded else p.transit_speed_m_s,
             "max_distance_m": float(min(max(distance, 0.001), 2.0))})
         common = CommonParams(approach=approach, timeout_s=self.owner.common.timeout_s)
         self.leg, self.child = leg, Explore(params, common, self.owner.embodiment)
