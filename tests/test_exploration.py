@@ -374,8 +374,9 @@ def test_an_object_passed_by_is_hopped_over_and_the_row_goes_on_past_it():
     _leg_done(ex, tick, landed)
     assert ex.leg == "sweep" and np.allclose(ex.child.params.direction, [1.0, 0.0, 0.0])
     assert ex.child.params.max_distance_m == pytest.approx(ex.hi[0] - landed[0])
-    # landing on an object at the row's end: over onto the next row, to sweep it the other way
+    # landing on an object passed by at the row's end: over onto the next row, to sweep it the other way
     end = np.array([ex.hi[0], row_y, sweep_z])
+    ex.avoided.append((ex.hi[0], row_y, sweep_z))
     ex._begin("land", _at(tick, end), (0.0, 0.0, -1.0), 0.1)
     _leg_done(ex, tick, [*end[:2], inputs["floor_z"] + ex.tip + 0.03], "contact",
               [*end[:2], inputs["floor_z"] + 0.03])
@@ -466,3 +467,56 @@ def test_the_look_after_a_push_goes_over_where_the_pressing_finger_left_the_obje
     assert again.initialise(tick) is not None and again.exploration is not None and again.outcome is None
     ex_out = again.update(tick)
     assert not hasattr(ex_out, "event")  # the first leg's commands: the descent into the box has begun
+
+
+def test_a_landing_on_another_object_finds_it_at_the_fingertip_toward_its_felt_line():
+    """Landing after a hop, a finger's distal link meets an object's top (over the bus a standing soup can
+    and a duck's head met 19 landings of one look, each taken for the object passed by, and hopped over
+    again: the look took the can last).  The wrist's line of action points toward the finger, though its
+    length is off by centimetres: the felt point is that open fingertip (OPEN_FINGERTIPS_M), and an object
+    there away from every failed place is found, not hopped over."""
+    from services.executor.primitives.strategies import OPEN_FINGERTIPS_M
+
+    ex, prim, tick, inputs = _sweeping()
+    middle = (ex.lo + ex.hi) / 2
+    high = np.array([middle[0], middle[1], inputs["floor_z"] + ex.tip + 0.09])
+    ex.avoided = [(ex.lo[0], ex.rows[0], high[2])]
+    ex._begin("land", _at(tick, high), (0.0, 0.0, -1.0), 0.1)
+    rot = quat_to_rot(tick.arm.ee_pose[3:])
+    thumb = rot @ np.array([*OPEN_FINGERTIPS_M["barrett"][2], ex.tip])  # f3, from the hand frame's origin
+    # pushed up at twice the thumb's distance from the axis, along its direction: the line's length off
+    pressed = _pressed_at(_at(tick, high), np.array([2 * thumb[0], 2 * thumb[1], thumb[2]]), (0.0, 0.0, 4.0))
+    ex.child.start(pressed)
+    from services.executor.primitive import Outcome
+
+    ex._next(pressed, Outcome("contact", "a test landing", outputs={"sensor": "wrist"}))
+    assert ex.leg == "retreat" and ex.found is not None, ex.leg
+    point, what = ex.found
+    tip = high[:2] + (rot @ np.array([*OPEN_FINGERTIPS_M["barrett"][2], 0.0]))[:2]
+    assert np.allclose(point[:2], tip, atol=FELT_TOL_M), (point, tip)
+    assert "landing" in what
+
+
+def test_the_open_fingertips_table_is_where_the_models_put_the_distal_links():
+    """OPEN_FINGERTIPS_M against the MJCF models, hand open (all joints 0): each distal link's centre in the
+    hand frame, x and y, within FINGERTIP_TABLE_TOL_M."""
+    from services.executor.primitives.strategies import OPEN_FINGERTIPS_M
+
+    cell = InProcessCell("empty_box", seed=SEED)  # the torso: a Barrett hand on the right, an SDH2 on the left
+    m, d = cell.world.model, cell.world.data
+    for side, kind in (("right", "barrett"), ("left", "sdh2")):
+        tick = cell.tick_of(side)
+        assert not np.any(tick.hand.q), tick.hand.q
+        p, rot = np.array(tick.arm.ee_pose[:3]), quat_to_rot(tick.arm.ee_pose[3:])
+        links = sorted(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in range(m.ngeom)
+                       if (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or "").startswith(f"{side}_f")
+                       and "dist" in mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g))
+        assert len(links) == len(OPEN_FINGERTIPS_M[kind]), links
+        for name, want in zip(links, OPEN_FINGERTIPS_M[kind], strict=True):
+            g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+            got = (rot.T @ (d.geom_xpos[g] - p))[:2]
+            assert np.allclose(got, want, atol=FINGERTIP_TABLE_TOL_M), (name, got, want)
+
+
+#: The table's tolerance against the models (m): a distal link is 1.4-1.6 cm thick.
+FINGERTIP_TABLE_TOL_M = 0.002

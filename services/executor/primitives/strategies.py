@@ -382,6 +382,10 @@ class ApproachVector(Primitive):
 #: How far the open hand's fingertips reach from its axis (hand x, hand y; m), per hand kind: the pad sites of
 #: the fully open hand plus the finger's half thickness (the panda's gripper: its jaws' width and opening).
 FINGER_REACH_M = {"barrett": (0.055, 0.037), "sdh2": (0.042, 0.045), "parallel": (0.012, 0.05)}
+#: Where the open hand's distal links are (hand x, y; m, hand frame, the preshape ``default``), per hand
+#: kind: a move straight down meets an object with one of them (checked against the models in the tests).
+OPEN_FINGERTIPS_M = {"barrett": ((0.05, 0.025), (0.05, -0.025), (-0.05, 0.0)),
+                     "sdh2": ((0.019, 0.033), (-0.038, 0.0), (0.019, -0.033))}
 #: The sweep keeps the fingertips this far inside the region (m): the region already stays off the walls.
 SWEEP_CLEARANCE_M = 0.01
 #: An object felt further than this (m) beyond where the open hand's axis may be is pushed first, with
@@ -542,11 +546,14 @@ class _Exploration:
             return self._continue(tick, self.hop_from)
         if over_floor <= self.p.object_height_m:
             return self._lift(tick, self.p.sweep_height_m - over_floor, resume=self.hop_from)
-        # on an object: the one passed by, as a rule, met by a fingertip at its far part, placed too poorly
-        # to tell (in process a landing's wrist contact 7-10 cm from a duck passed by was taken for another
-        # object); what lies under a landing is met by the sweeps of the rows beside it
+        # on an object: another one, or the one passed by again (the open fingers span 10 cm: a standing
+        # soup can in the box's middle was met by 12 landings of one look, a duck's head by 7, and when every
+        # landing hopped, the look hopped 19 times over the whole box and took the can last, Dec. 25)
+        point = self._object_point(tick, here, result)
         if self.hop_from == "step":  # on the row now, over the object: along it, as the row will sweep
             self.sweep_dir = -self.sweep_dir
+        if not self._pass_by(point, result, f"landing on row {self.row}"):
+            return self._object(tick, point, result, f"landing on row {self.row}")
         return self._hop(tick, "sweep")
 
     def _lift(self, tick: Tick, up_m: float, resume) -> Commands:
@@ -596,6 +603,8 @@ class _Exploration:
         d = self.child.direction
         if not tactile:
             point = point + _across(_felt_on_fingers(tick, self.tip - FELT_ABOVE_TIP_M), d)
+        if not tactile and self.leg in ("descend", "land"):
+            point = self._fingertip_toward(tick, here, point)
         if self.leg in ("sweep", "step"):
             if not tactile:
                 reach = np.abs(self.rot.T @ d)[:2] @ np.array(self.owner.margin) - SWEEP_CLEARANCE_M
@@ -606,6 +615,22 @@ class _Exploration:
         # run ended, Dec. 25)
         point[:2] = np.clip(point[:2], self.p.bounds_min[:2], self.p.bounds_max[:2])
         return point
+
+    def _fingertip_toward(self, tick: Tick, here: np.ndarray, point: np.ndarray) -> np.ndarray:
+        """Moving straight down, an object is met by a finger's distal link: the open hand's fingertip
+        (:data:`OPEN_FINGERTIPS_M`) in the direction of the felt ``point`` (3,) from the hand axis at ``here``
+        (3,), the point's height kept; the point itself for a hand kind without a table or a wrench too small
+        to place.  (Of 18 landings' wrist contacts on a standing soup can and a duck's head, the line of
+        action placed them a median 2.5 cm, at most 7.4 cm, from the true contact, though always toward
+        the finger that made it, Dec. 25.)"""
+        tips = OPEN_FINGERTIPS_M.get(self.owner.embodiment.hand_kind)
+        toward = point[:2] - here[:2]
+        if tips is None or float(np.linalg.norm(toward)) < 1e-6:
+            return point
+        rot = quat_to_rot(tick.arm.ee_pose[3:])
+        at = [(rot[:2, :2] @ np.asarray(t)) for t in tips]
+        best = max(at, key=lambda a: float(a @ toward) / float(np.linalg.norm(a)))
+        return np.array([here[0] + best[0], here[1] + best[1], point[2]])
 
     def _pass_by(self, point: np.ndarray, result: Outcome, where: str) -> bool:
         """An object felt at ``point`` (3,) within ``avoid_radius_m`` (x, y) of where a last grasp failed:
