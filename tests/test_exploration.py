@@ -502,7 +502,7 @@ def test_the_open_fingertips_table_is_where_the_models_put_the_distal_links():
     hand frame, x and y, within FINGERTIP_TABLE_TOL_M."""
     from services.executor.primitives.strategies import OPEN_FINGERTIPS_M
 
-    cell = InProcessCell("empty_box", seed=SEED)  # the torso: a Barrett hand on the right, an SDH2 on the left
+    cell = InProcessCell("empty_box", seed=SEED)  # the torso: Barrett right, SDH2 left
     m, d = cell.world.model, cell.world.data
     for side, kind in (("right", "barrett"), ("left", "sdh2")):
         tick = cell.tick_of(side)
