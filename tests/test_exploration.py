@@ -140,6 +140,10 @@ def test_exploration_takes_a_failed_place_last_when_it_feels_no_other():
     assert min(turn, abs(turn - math.pi / 2), math.pi - turn) < 1e-3, turn
 
 
+#: The avoid radius (m) under which the two objects' every contact lies near a failed place.
+WIDE_AVOID_RADIUS_M = 0.07
+
+
 @pytest.mark.slow
 def test_exploration_that_passes_by_every_object_takes_the_one_that_failed_longest_ago():
     """Every object felt lies where a grasp failed: the sweep takes the one whose latest failure is the
@@ -156,7 +160,11 @@ def test_exploration_that_passes_by_every_object_takes_the_one_that_failed_longe
     kind_b = _nearest_kind(cell, kinds, second.outputs["approach"], prim)[0]
     assert kind_a != kind_b, (a, b)
     for older, newer, kind in ((a, b, kind_a), (b, a, kind_b)):
-        out, _, prim = _explore(cell, avoid_earlier=[older], avoid_position=newer)
+        # every contact within the radius of a failure: a landing after a hop meets the duck's head farther
+        # than avoid_radius_m from where its grasp began, and a landing on an object away from every failed
+        # place finds it (as a sweep's contact there does)
+        out, _, prim = _explore(cell, avoid_earlier=[older], avoid_position=newer,
+                                avoid_radius_m=WIDE_AVOID_RADIUS_M)
         assert out.event == "found" and "taken last" in out.message, out.message
         got, gap = _nearest_kind(cell, kinds, out.outputs["approach"], prim)
         assert got == kind and gap < APPROACH_TOL_M, (older, newer, out.outputs["approach"])
