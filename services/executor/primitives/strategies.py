@@ -405,8 +405,8 @@ class _Exploration:
     row) lifts and goes on.  An object passed by (:meth:`_pass_by`) is hopped over: ``back`` off it,
     ``hop_up`` to the approach height, ``hop_over`` :data:`HOP_M` on along the row (or onto the row a
     step was going to), ``land`` at the sweep height, and on with the row; landing on an object passed by
-    hops again, on another one finds it.  The legs that feel (``descend``, ``sweep``, ``step``, ``land``) go at ``explore_speed_m_s``,
-    the others at ``transit_speed_m_s``.
+    hops again, on another one finds it.  The legs that feel (``descend``, ``sweep``, ``step``, ``land``)
+    go at ``explore_speed_m_s``, the others at ``transit_speed_m_s``.
     """
 
     def __init__(self, owner: ApproachVector, tick: Tick):
