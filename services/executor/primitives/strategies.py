@@ -534,9 +534,10 @@ class _Exploration:
         here = np.array(tick.arm.ee_pose[:3])
         if self.leg == "hop_up":
             move = self.hop_to - here[:2]
-            if float(np.linalg.norm(move)) > 1e-3:
-                d = move / np.linalg.norm(move)
-                self._begin("hop_over", tick, (d[0], d[1], 0.0), float(np.linalg.norm(move)), guarded=False)
+            length = float(np.linalg.norm(move))
+            if length > 1e-3:
+                d = move / length
+                self._begin("hop_over", tick, (d[0], d[1], 0.0), length, guarded=False)
                 return STOP
         if self.leg in ("hop_up", "hop_over"):
             down = here[2] - (self.floor + self.tip + self.p.sweep_height_m)
@@ -552,8 +553,9 @@ class _Exploration:
         point = self._object_point(tick, here, result)
         if self.hop_from == "step":  # on the row now, over the object: along it, as the row will sweep
             self.sweep_dir = -self.sweep_dir
-        if not self._pass_by(point, result, f"landing on row {self.row}"):
-            return self._object(tick, point, result, f"landing on row {self.row}")
+        where = f"landing on row {self.row}"
+        if not self._pass_by(point, result, where):
+            return self._object(tick, point, result, where)
         return self._hop(tick, "sweep")
 
     def _lift(self, tick: Tick, up_m: float, resume) -> Commands:
